@@ -1,0 +1,231 @@
+"""Training configuration: TOML files with ``[ppo]``, ``[env]`` and ``[run]`` tables.
+
+``[ppo]`` keys follow ML-Agents' trainer configuration and Table 1 of the seed paper; every key is
+checked here (type and range), so a typo is a one-line error instead of a silently ignored setting.
+``[env]`` is handed to the environment, which validates its own keys (``skill`` and ``num_agents`` are
+read here too, to build it). ``[run]`` holds the bookkeeping: which environment, seed, device,
+checkpoint interval.
+
+Shipped configurations live in ``edubiped/configs/`` and are named without ``.toml`` (``walk``,
+``stand``, ``paper``); any other argument is read as a path. ``--set table.key=value`` overrides a key;
+the value is parsed as TOML (``1e-4``, ``true``, ``"walk"``) and, failing that, taken as a string.
+"""
+import copy
+import math
+import os
+from pathlib import Path
+
+try:  # Python ≥ 3.11
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+CONFIG_DIR = Path(__file__).with_name("configs")
+
+
+class ConfigError(ValueError):
+    """A configuration problem, explained in one line that names the key."""
+
+
+# Each key: (type, default, check or None, what is valid). Types: float accepts an int too.
+def _positive(x):
+    return x > 0
+
+
+def _non_negative(x):
+    return x >= 0
+
+
+def _unit_open(x):
+    return 0 < x <= 1
+
+
+def _unit_closed(x):
+    return 0 <= x <= 1
+
+
+PPO_KEYS = {
+    "gamma": (float, 0.995, _unit_closed, "a float in [0, 1]"),
+    "lambd": (float, 0.95, _unit_closed, "a float in [0, 1]"),
+    "buffer_size": (int, 20480, _positive, "an int > 0 (env steps per update, all agents)"),
+    "batch_size": (int, 2048, _positive, "an int > 0 (minibatch size)"),
+    "num_epoch": (int, 3, _positive, "an int > 0"),
+    "learning_rate": (float, 3.0e-4, _positive, "a float > 0"),
+    "learning_rate_schedule": (str, "linear", lambda s: s in ("linear", "constant"), '"linear" or "constant"'),
+    "time_horizon": (int, 1000, _positive, "an int > 0 (steps per agent before a segment is cut)"),
+    "max_steps": (int, 1_000_000, _positive, "an int > 0 (total env steps)"),
+    "beta": (float, 5.0e-3, _non_negative, "a float ≥ 0 (entropy bonus)"),
+    "epsilon": (float, 0.2, _unit_open, "a float in (0, 1] (clip range)"),
+    "normalize": (bool, True, None, "true or false"),
+    "num_layers": (int, 3, _positive, "an int > 0"),
+    "hidden_units": (int, 512, _positive, "an int > 0"),
+    "activation": (str, "tanh", lambda s: s in ("tanh", "relu", "elu", "silu"), '"tanh", "relu", "elu" or "silu"'),
+    "recurrent": (bool, False, lambda b: b is False, "false (recurrent policies are not implemented)"),
+    "curiosity": (bool, False, lambda b: b is False, "false (curiosity is not implemented)"),
+    "value_loss_coef": (float, 0.5, _non_negative, "a float ≥ 0"),
+    "clip_value_loss": (bool, True, None, "true or false"),
+    "max_grad_norm": (float, 0.5, _positive, "a float > 0"),
+    "adam_eps": (float, 1.0e-5, _positive, "a float > 0"),
+    "init_log_std": (float, 0.0, lambda x: -5 <= x <= 2, "a float in [-5, 2]"),
+    "obs_clip": (float, 10.0, _positive, "a float > 0"),
+    "normalize_advantage": (bool, True, None, "true or false"),
+}
+
+RUN_KEYS = {
+    "env": (str, "biped", lambda s: s in ("biped", "toy"), '"biped" or "toy" (a point-mass test env)'),
+    "seed": (int, 0, _non_negative, "an int ≥ 0"),
+    "device": (str, "cpu", lambda s: s in ("cpu", "cuda"), '"cpu" or "cuda"'),
+    "torch_threads": (int, 2, _positive, "an int > 0"),
+    "checkpoint_interval": (int, 200_000, _positive, "an int > 0 (env steps between step_<N>.pt)"),
+}
+
+# Env keys read by the trainer; the env validates everything in [env] itself.
+ENV_KEYS = {
+    "skill": (str, "walk", None, "a skill name such as \"walk\" or \"stand\""),
+    "num_agents": (int, 8, _positive, "an int > 0"),
+}
+
+TABLES = {"ppo": PPO_KEYS, "run": RUN_KEYS, "env": ENV_KEYS}
+
+
+def defaults():
+    """The built-in configuration (Table 1 for ``[ppo]``)."""
+    return {table: {k: spec[1] for k, spec in keys.items()} for table, keys in TABLES.items()}
+
+
+def _check_value(table, key, value):
+    """Return ``value`` converted to the key's type, or raise ConfigError naming the key."""
+    keys = TABLES[table]
+    if key not in keys:
+        if table == "env":
+            return value  # the env validates its own keys
+        valid = ", ".join(keys)
+        raise ConfigError(f"unknown key {table}.{key}; valid [{table}] keys: {valid}")
+    kind, _, check, valid = keys[key]
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)  # 1 is a fine learning rate spelling... of 1.0
+    if kind is int and isinstance(value, float) and value.is_integer():
+        value = int(value)  # 1e6 in TOML is a float; max_steps = 1e6 should still work
+    if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+        raise ConfigError(f"{table}.{key} = {value!r} has the wrong type; valid: {valid}")
+    if kind is float and not math.isfinite(value):
+        raise ConfigError(f"{table}.{key} = {value!r} is not finite; valid: {valid}")
+    if check is not None and not check(value):
+        raise ConfigError(f"{table}.{key} = {value!r} is out of range; valid: {valid}")
+    return value
+
+
+def validate(config):
+    """Check every table and key; return a new dict filled with defaults for missing keys."""
+    if not isinstance(config, dict):
+        raise ConfigError("a configuration must be a TOML table")
+    unknown = sorted(set(config) - set(TABLES))
+    if unknown:
+        raise ConfigError(f"unknown table(s) {unknown}; valid tables: ppo, env, run")
+    resolved = defaults()
+    for table, values in config.items():
+        if not isinstance(values, dict):
+            raise ConfigError(f"[{table}] must be a table, got {values!r}")
+        for key, value in values.items():
+            resolved[table][key] = _check_value(table, key, value)
+    ppo = resolved["ppo"]
+    if ppo["batch_size"] > ppo["buffer_size"]:
+        raise ConfigError(
+            f"ppo.batch_size = {ppo['batch_size']} is larger than ppo.buffer_size = "
+            f"{ppo['buffer_size']}; valid: batch_size ≤ buffer_size"
+        )
+    if resolved["env"]["num_agents"] > ppo["buffer_size"]:
+        raise ConfigError(
+            f"env.num_agents = {resolved['env']['num_agents']} is larger than ppo.buffer_size; "
+            "valid: num_agents ≤ buffer_size"
+        )
+    return resolved
+
+
+def resolve_path(name_or_path):
+    """A shipped config name (``walk``) or a path to a TOML file."""
+    path = Path(name_or_path)
+    if path.suffix != ".toml" and not path.exists():
+        path = CONFIG_DIR / f"{name_or_path}.toml"
+        if not path.exists():
+            shipped = ", ".join(sorted(p.stem for p in CONFIG_DIR.glob("*.toml")))
+            raise ConfigError(f"no config named {name_or_path!r}; shipped configs: {shipped}, or a .toml path")
+    if not path.exists():
+        raise ConfigError(f"config file {str(path)!r} does not exist")
+    return path
+
+
+def parse_override(text):
+    """``"ppo.learning_rate=1e-4"`` → ``("ppo", "learning_rate", 0.0001)``."""
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected TABLE.KEY=VALUE, e.g. ppo.learning_rate=1e-4")
+    dotted, raw = text.split("=", 1)
+    parts = dotted.strip().split(".")
+    if len(parts) != 2 or not all(parts):
+        raise ConfigError(f"--set {text!r}: expected TABLE.KEY=VALUE with TABLE one of ppo, env, run")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()  # a bare word such as walk: take it as a string
+    return parts[0], parts[1], value
+
+
+def apply_overrides(config, overrides):
+    """Apply ``--set`` strings to a (raw) config dict; returns a new dict."""
+    config = copy.deepcopy(config)
+    for text in overrides:
+        table, key, value = parse_override(text)
+        if table not in TABLES:
+            raise ConfigError(f"--set {text!r}: unknown table {table!r}; valid tables: ppo, env, run")
+        config.setdefault(table, {})[key] = value
+    return config
+
+
+def load_config(name_or_path, overrides=()):
+    """Read, override and validate a configuration; returns the resolved dict."""
+    path = resolve_path(name_or_path)
+    try:
+        with open(path, "rb") as f:
+            raw = tomllib.load(f)
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError(f"{path}: not valid TOML ({error})") from None
+    return validate(apply_overrides(raw, overrides))
+
+
+# -- a tiny TOML writer (enough for our flat tables of scalars) ------------------------------------
+def _toml_value(value):
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)  # repr round-trips exactly and always has a '.' or 'e'
+    if isinstance(value, str):
+        escaped = value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
+        return f'"{escaped}"'
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise ConfigError(f"cannot write {value!r} ({type(value).__name__}) to TOML")
+
+
+def dumps_toml(config):
+    """Write ``{table: {key: scalar}}`` as TOML text."""
+    lines = []
+    for table, values in config.items():
+        lines.append(f"[{table}]")
+        for key, value in values.items():
+            lines.append(f"{key} = {_toml_value(value)}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def write_toml(config, path):
+    """Write the config atomically (temp file in the same folder, then os.replace)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(dumps_toml(config))
+    os.replace(tmp, path)
