@@ -160,6 +160,7 @@ class SceneRenderer:
         self.hud_actor = self.plotter.add_text("", position="upper_left", font_size=8, color="black")
         self.status_actor = self.plotter.add_text("", position="upper_right", font_size=8, color="#a00000")
         self.hud_text = ""
+        self.key_table_actor = None  # added by show_key_table() in the live viewer
 
         self._camera_focus = None  # smoothed pelvis position the camera looks at
         self._camera_distance = 4.5 + 0.6 * AGENT_SPACING_M * (self.num_agents - 1)
@@ -211,6 +212,17 @@ class SceneRenderer:
     def set_status(self, text):
         """A short status line in the upper right (e.g. "paused")."""
         self.status_actor.set_text("upper_right", text)
+
+    def show_key_table(self, text):
+        """Show the player's key table in the lower left corner."""
+        if self.key_table_actor is None:
+            self.key_table_actor = self.plotter.add_text(text, position="lower_left", font_size=7, color="#203040")
+        else:
+            self.key_table_actor.set_text("lower_left", text)
+
+    def set_key_table_visible(self, visible):
+        if self.key_table_actor is not None:
+            self.key_table_actor.visibility = bool(visible)
 
     def set_overlay_visible(self, kind, visible):
         """Show or hide one overlay kind: "contacts", "assist" or "target"."""
@@ -266,6 +278,18 @@ class SceneRenderer:
             self._has_shown = True
         self.plotter.render()
         return np.asarray(self.plotter.image)[:, :, :3]
+
+    def show_live(self):
+        """Draw into the live window and let it handle pending mouse and key events."""
+        if not self._has_shown:
+            self.plotter.show(auto_close=False, interactive_update=True)
+            self._has_shown = True
+        self.plotter.update(force_redraw=True)
+
+    def window_closed(self):
+        """True once the window was closed (by its close button or close())."""
+        plotter = self.plotter
+        return plotter is None or getattr(plotter, "_closed", False) or plotter.render_window is None
 
     def close(self):
         """Free the render window (safe to call twice)."""

@@ -1,0 +1,322 @@
+"""Drive an environment and a policy on screen (the paper's "Player brain") or into a video file.
+
+- :class:`EnvRenderer` turns a running ``BipedEnv`` into frames: it builds a :class:`SceneRenderer` from
+  the env's model and, per call, reads ``env.shape_poses()`` and the step's ``info`` (HUD and overlays).
+  The env's own ``render()`` uses it too.
+- :class:`PlayerControls` is the keyboard state (target speed, skill, pause, reset, push, overlays),
+  plain Python so that it is testable without a window.
+- :func:`play` runs episodes live or records them headless.
+"""
+import time
+
+import numpy as np
+
+from edubiped.render.recorder import Recorder, check_video_path
+from edubiped.render.scene import SceneRenderer
+
+SPEED_STEP = 0.1  # m/s per key press
+MAX_SPEED = 3.0
+PUSH_NEWTONS = 300.0  # horizontal push on the pelvis from the `p` key
+PUSH_SECONDS = 0.1
+DEFAULT_SKILLS = ("stand", "walk")
+
+# (key as VTK names it, what it does). VTK and pyvista already use some of these keys; we take them over
+# on purpose (see _take_over_keys): Up/Down zoom in pyvista (the mouse wheel still zooms), `r` resets
+# the camera in VTK (the camera follows the biped anyway), `p` picks in VTK.
+KEY_TABLE = (
+    ("Up", "target speed +0.1 m/s"),
+    ("Down", "target speed -0.1 m/s (0 = stand)"),
+    ("1..9", "pick a skill (1 stand, 2 walk)"),
+    ("space", "pause / resume"),
+    ("r", "reset the episode"),
+    ("p", "push the pelvis sideways"),
+    ("c", "contact force arrows on/off"),
+    ("a", "assistant force arrows on/off"),
+    ("g", "target velocity arrow on/off"),
+    ("h", "this key table on/off"),
+    ("q / Esc", "quit"),
+)
+
+
+def key_table_text():
+    """The key table as aligned lines, for the screen and for `edubiped play --help`."""
+    return "\n".join(f"{key:>8}  {action}" for key, action in KEY_TABLE)
+
+
+class PlayerControls:
+    """What the keys have asked for; the play loop reads and clears it every control step."""
+
+    def __init__(self, target_speed=0.0, skill="walk", skills=DEFAULT_SKILLS):
+        self.target_speed = float(target_speed)
+        self.skills = tuple(skills)
+        self.skill = skill
+        self.paused = False
+        self.quit = False
+        self.reset_requested = False
+        self.push_requested = False
+        self.push_side = 1.0  # pushes alternate left and right
+        self.overlays = {"contacts": True, "assist": True, "target": True}
+        self.show_keys = True
+
+    def press(self, key):
+        """Apply one key (VTK key name, e.g. "Up", "space", "1", "r"). Returns True if the key is ours."""
+        if key == "Up":
+            self.target_speed = min(MAX_SPEED, round(self.target_speed + SPEED_STEP, 3))
+        elif key == "Down":
+            self.target_speed = max(0.0, round(self.target_speed - SPEED_STEP, 3))
+        elif key.isdigit() and key != "0":
+            index = int(key) - 1
+            if index < len(self.skills):
+                self.skill = self.skills[index]
+                if self.skill == "stand":
+                    self.target_speed = 0.0
+        elif key == "space":
+            self.paused = not self.paused
+        elif key == "r":
+            self.reset_requested = True
+        elif key == "p":
+            self.push_requested = True
+        elif key in ("c", "a", "g"):
+            kind = {"c": "contacts", "a": "assist", "g": "target"}[key]
+            self.overlays[kind] = not self.overlays[kind]
+        elif key == "h":
+            self.show_keys = not self.show_keys
+        elif key in ("q", "Escape"):
+            self.quit = True
+        else:
+            return False
+        return True
+
+    def take_push(self):
+        """A push force (3,) if one was requested since the last call, else None."""
+        if not self.push_requested:
+            return None
+        self.push_requested = False
+        self.push_side = -self.push_side
+        return np.array([0.0, PUSH_NEWTONS * self.push_side, 0.0])
+
+
+# ------------------------------------------------------------------------------------------------
+# From an environment to frames
+# ------------------------------------------------------------------------------------------------
+def model_shape_arrays(model):
+    """(shape_type, shape_size, shape_body, body_names) of a physics.Model (arrays on model or model.tree)."""
+    source = model if hasattr(model, "shape_type") else model.tree
+    return source.shape_type, source.shape_size, source.shape_body, getattr(model, "body_names", None)
+
+
+def hud_from_info(info, skill=None, lesson=None):
+    """The HUD dict for one step: skill, target and actual forward speed, lesson, time."""
+    hud = {}
+    skill = info.get("skill", skill)
+    if skill is not None:
+        hud["skill"] = skill
+    if "target_velocity" in info:
+        hud["target_speed"] = float(np.linalg.norm(np.asarray(info["target_velocity"])[:2]))
+    if "pelvis_velocity" in info:
+        hud["speed"] = float(np.linalg.norm(np.asarray(info["pelvis_velocity"])[:2]))
+    lesson = info.get("lesson", lesson)
+    if lesson is not None:
+        hud["lesson"] = lesson
+    if "time" in info:
+        hud["time"] = float(info["time"])
+    return hud
+
+
+class EnvRenderer:
+    """Frames of a running env: ``EnvRenderer(env).draw(info) -> (H, W, 3) uint8``.
+
+    Reads ``env.model`` once (shapes), then per call ``env.shape_poses()`` and these optional ``info``
+    keys: pelvis_position (3,), pelvis_velocity, target_velocity, skill, lesson, time,
+    contact_points / contact_forces (K, 3), assist_points / assist_forces (K, 3).
+    ``live=True`` opens a window (needs a display) instead of rendering off screen.
+    """
+
+    def __init__(self, env, live=False, window_size=(640, 480)):
+        self.env = env
+        shape_type, shape_size, shape_body, body_names = model_shape_arrays(env.model)
+        self.scene = SceneRenderer(shape_type, shape_size, shape_body, body_names=body_names,
+                                   off_screen=not live, window_size=window_size)
+        self.live = live
+
+    def update(self, info=None, hud_extra=None):
+        """Move the scene to the env's current state; info is the last step's (or reset's) info."""
+        info = info or {}
+        rotation, position = self.env.shape_poses()
+        if "pelvis_position" in info:
+            pelvis = np.asarray(info["pelvis_position"], dtype=float)
+        else:
+            pelvis = np.asarray(self.env.q[0:3], dtype=float)
+        hud = hud_from_info(info, skill=getattr(self.env, "skill", None))
+        hud.update(hud_extra or {})
+        overlays = self.scene.overlays_visible
+        self.scene.update(
+            rotation, position, pelvis, hud=hud,
+            contact_points=info.get("contact_points") if overlays["contacts"] else None,
+            contact_forces=info.get("contact_forces") if overlays["contacts"] else None,
+            assist_points=info.get("assist_points") if overlays["assist"] else None,
+            assist_forces=info.get("assist_forces") if overlays["assist"] else None,
+            target_velocity=info.get("target_velocity") if overlays["target"] else None,
+        )
+
+    def draw(self, info=None, hud_extra=None):
+        """update() then render: returns the frame (off screen) or shows it in the window (live)."""
+        self.update(info, hud_extra)
+        if self.live:
+            self.scene.show_live()
+            return None
+        return self.scene.frame()
+
+    def close(self):
+        self.scene.close()
+
+
+# ------------------------------------------------------------------------------------------------
+# Commands to the env (duck-typed: an env without a method simply ignores that key)
+# ------------------------------------------------------------------------------------------------
+def apply_commands(env, controls):
+    """Forward target speed and skill to the env, if it supports them."""
+    if hasattr(env, "set_target_speed"):
+        env.set_target_speed(controls.target_speed)
+    if hasattr(env, "set_skill") and getattr(env, "skill", controls.skill) != controls.skill:
+        env.set_skill(controls.skill)
+
+
+def apply_push(env, force):
+    """Ask the env to push the pelvis with force (N) for PUSH_SECONDS; False if it cannot."""
+    if force is None or not hasattr(env, "push"):
+        return False
+    env.push(force, duration=PUSH_SECONDS)
+    return True
+
+
+# ------------------------------------------------------------------------------------------------
+# The play loop
+# ------------------------------------------------------------------------------------------------
+def play(make_env, policy, *, episodes=1, seconds=None, record=None, deterministic=True, skill="walk",
+         speed=None, fps=None, window_size=(640, 480), policies_by_skill=None, on_episode_end=None):
+    """Run a policy in an env, live (record=None) or headless into record (an .mp4 or .gif path).
+
+    make_env(render_mode) -> env with reset/step, ``model``, ``q`` and ``shape_poses()``; we render
+    ourselves, so it is called with render_mode=None. policy.act(obs, deterministic) -> action.
+    seconds caps each episode's simulated time (default: until the env ends it). Returns a list of
+    per-episode dicts (steps, seconds, return). In the live viewer, episodes repeat until `q`.
+    """
+    if record is not None:
+        check_video_path(record)  # fail before any simulation
+    env = make_env(None)
+    control_dt = float(getattr(env, "control_dt", getattr(env, "dt", 1.0 / 30.0)))
+    fps = fps or round(1.0 / control_dt)
+    skills = tuple(getattr(env, "skills", DEFAULT_SKILLS))
+    if speed is None:
+        speed = 0.0 if skill == "stand" else float(getattr(env, "target_speed", 1.0))
+    controls = PlayerControls(target_speed=speed, skill=skill, skills=skills)
+    policies_by_skill = dict(policies_by_skill or {})
+
+    renderer = EnvRenderer(env, live=record is None, window_size=window_size)
+    recorder = Recorder(record, fps=fps) if record is not None else None
+    if recorder is None:
+        bind_player_keys(renderer.scene, controls)
+    summaries = []
+    try:
+        episode = 0
+        while (recorder is None and not controls.quit) or (recorder is not None and episode < episodes):
+            summaries.append(_run_episode(env, policy, policies_by_skill, renderer, recorder, controls,
+                                          seconds, control_dt, deterministic, seed=episode))
+            if on_episode_end is not None:
+                on_episode_end(episode, summaries[-1])
+            episode += 1
+    except BaseException:
+        if recorder is not None:
+            recorder.abort()
+        raise
+    else:
+        if recorder is not None:
+            recorder.close()
+    finally:
+        renderer.close()
+        if hasattr(env, "close"):
+            env.close()
+    return summaries
+
+
+def _run_episode(env, policy, policies_by_skill, renderer, recorder, controls, seconds, control_dt,
+                 deterministic, seed):
+    obs, info = env.reset(seed=seed)
+    apply_commands(env, controls)
+    steps, total_return, sim_time = 0, 0.0, 0.0
+    terminated = truncated = False
+    live = recorder is None
+    next_frame_time = time.perf_counter()
+    while True:
+        if live and controls.quit:
+            break
+        if controls.reset_requested:
+            controls.reset_requested = False
+            break
+        if not (live and controls.paused):
+            apply_commands(env, controls)
+            pushed = apply_push(env, controls.take_push())
+            active_policy = policies_by_skill.get(controls.skill, policy)
+            action = active_policy.act(obs, deterministic=deterministic)
+            obs, reward, terminated, truncated, info = env.step(action)
+            info = dict(info)
+            info.setdefault("time", sim_time + control_dt)
+            total_return += float(reward)
+            steps += 1
+            sim_time += control_dt
+            renderer.scene.set_status(("pushed  " if pushed else "") + ("paused" if controls.paused else ""))
+        else:
+            renderer.scene.set_status("paused (space)")
+        frame = renderer.draw(info, hud_extra={"skill": controls.skill} if live else None)
+        if recorder is not None:
+            recorder.add(frame)
+        else:
+            if renderer.scene.window_closed():
+                controls.quit = True
+            # Real time: wait out the rest of this control step.
+            next_frame_time += control_dt
+            delay = next_frame_time - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            else:
+                next_frame_time = time.perf_counter()
+        if not (live and controls.paused) and (terminated or truncated or
+                                               (seconds is not None and sim_time >= seconds - 1e-9)):
+            break
+    return {"steps": steps, "seconds": sim_time, "return": total_return}
+
+
+def bind_player_keys(scene, controls):
+    """Connect the keys of KEY_TABLE to controls in a live SceneRenderer, taking over clashing keys."""
+    scene.show_key_table(key_table_text())
+    iren = scene.plotter.iren
+
+    def on_key(key):
+        def handler():
+            controls.press(key)
+            for kind, visible in controls.overlays.items():
+                scene.set_overlay_visible(kind, visible)
+            scene.set_key_table_visible(controls.show_keys)
+        return handler
+
+    ours = ["Up", "Down", "space", "r", "p", "c", "a", "g", "h", "q", "Escape"] + [str(d) for d in range(1, 10)]
+    for key in ours:
+        iren.clear_events_for_key(key)  # drop pyvista's own binding (Up/Down zoom, q close-prep)
+        scene.plotter.add_key_event(key, on_key(key))
+    _take_over_keys(iren.interactor, set(ours))
+
+
+def _take_over_keys(interactor, keys):
+    """Stop VTK's interactor style from also acting on our keys (r resets the camera, p picks, q exits).
+
+    VTK's style reacts to CharEvent; we replace its observer with one that passes every other key on.
+    """
+    style = interactor.GetInteractorStyle()
+    interactor.RemoveObservers("CharEvent")
+
+    def on_char(caller, _event):
+        if caller.GetKeySym() not in keys and style is not None:
+            style.OnChar()
+
+    interactor.AddObserver("CharEvent", on_char)
