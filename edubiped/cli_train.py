@@ -1,5 +1,170 @@
-"""Commands registered on the `edubiped` click group (see edubiped/cli.py)."""
+"""Commands registered on the `edubiped` click group (see edubiped/cli.py):
+``train``, ``evaluate``, ``plot`` and ``bench train``. The work is done in ``edubiped.training``.
+
+Errors that are the user's to fix (a bad config key, an existing run, a corrupt checkpoint) are
+one-line ``click`` errors, never tracebacks.
+"""
+import json
+import math
+from contextlib import contextmanager
+from pathlib import Path
+
+import click
+
+
+@contextmanager
+def _one_line_errors():
+    """Turn our ValueError subclasses into click errors (one line, exit code 1 or 2)."""
+    from edubiped.checkpoints import CheckpointError
+    from edubiped.config import ConfigError
+    from edubiped.training import RunError
+
+    try:
+        yield
+    except ConfigError as error:
+        raise click.UsageError(str(error)) from None
+    except (CheckpointError, RunError) as error:
+        raise click.ClickException(str(error)) from None
+
+
+def _resolve_config(config_name, overrides, seed, num_agents, max_steps, device):
+    from edubiped.config import load_config
+
+    extra = list(overrides)
+    if seed is not None:
+        extra.append(f"run.seed={seed}")
+    if num_agents is not None:
+        extra.append(f"env.num_agents={num_agents}")
+    if max_steps is not None:
+        extra.append(f"ppo.max_steps={max_steps}")
+    if device is not None:
+        extra.append(f'run.device="{device}"')
+    return load_config(config_name, extra)
+
+
+def _format_value(value):
+    if isinstance(value, float):
+        return "n/a" if math.isnan(value) else f"{value:.4g}"
+    return str(value)
 
 
 def register(main, bench):
     """Add this module's commands to the top-level group ``main`` and the ``bench`` group."""
+
+    @main.command()
+    @click.argument("config_name", metavar="CONFIG")
+    @click.option("--run-id", required=True, help="Name of the run folder under --results-dir.")
+    @click.option("--resume", is_flag=True, help="Continue the run from checkpoints/latest.pt.")
+    @click.option("--force", is_flag=True, help="Delete an existing run folder of the same name first.")
+    @click.option("--initialize-from", "initialize_from", metavar="RUN",
+                  help="Start from the weights and normaliser of another run (or a .pt file).")
+    @click.option("--seed", type=int, help="Overrides run.seed.")
+    @click.option("--num-agents", type=int, help="Overrides env.num_agents.")
+    @click.option("--max-steps", type=int, help="Overrides ppo.max_steps (also when resuming).")
+    @click.option("--device", type=click.Choice(["cpu", "cuda"]), help="Where the PPO update runs.")
+    @click.option("--results-dir", default="results", show_default=True, type=click.Path(file_okay=False))
+    @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
+                  help="Override a config key, e.g. --set ppo.learning_rate=1e-4 (value parsed as TOML).")
+    def train(config_name, run_id, resume, force, initialize_from, seed, num_agents, max_steps, device,
+              results_dir, overrides):
+        """Train a policy with PPO. CONFIG is walk, stand, paper or a path to a TOML file.
+
+        Writes results/RUN_ID/: config.toml, metrics.csv, checkpoints/ and plots/.
+        Use `--set run.env=toy` for the tiny point-mass env (seconds instead of hours).
+        """
+        from edubiped.training import load_run_config, prepare_run_dir, train_run
+
+        if sum([resume, force, initialize_from is not None]) > 1:
+            raise click.UsageError("use only one of --resume, --force and --initialize-from")
+        with _one_line_errors():
+            run_dir = prepare_run_dir(results_dir, run_id, resume=resume, force=force)
+            if resume:
+                # A resumed run keeps its own configuration; only --max-steps may extend it.
+                config = load_run_config(run_dir)
+                if max_steps is not None:
+                    from edubiped.config import validate
+
+                    config["ppo"]["max_steps"] = max_steps
+                    config = validate(config)
+                ignored = [name for name, value in (("--set", overrides), ("--seed", seed),
+                                                    ("--num-agents", num_agents), ("--device", device)) if value]
+                if ignored:
+                    click.echo(f"note: resuming uses {run_dir / 'config.toml'}; ignored {', '.join(ignored)}")
+            else:
+                config = _resolve_config(config_name, overrides, seed, num_agents, max_steps, device)
+            train_run(config, run_dir, resume=resume, initialize_from=initialize_from, echo=click.echo)
+        click.echo(f"done: {run_dir}")
+
+    @main.command()
+    @click.argument("run")
+    @click.option("--episodes", default=10, show_default=True, type=click.IntRange(min=1))
+    @click.option("--seed", default=1, show_default=True, type=int, help="Env seed for evaluation.")
+    @click.option("--checkpoint", default="latest", show_default=True, help="latest, best or a .pt path.")
+    @click.option("--num-agents", type=int, help="Agents to evaluate in parallel (default: from the run).")
+    @click.option("--stochastic", is_flag=True, help="Sample actions instead of using the mean.")
+    @click.option("--results-dir", default="results", show_default=True, type=click.Path(file_okay=False))
+    @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+    def evaluate(run, episodes, seed, checkpoint, num_agents, stochastic, results_dir, as_json):
+        """Evaluate a trained run: forward speed, distance, falls, episode length, reward terms."""
+        from edubiped.training import evaluate_run
+
+        run_dir = _find_run_dir(run, results_dir)
+        with _one_line_errors():
+            result = evaluate_run(run_dir, episodes=episodes, seed=seed, checkpoint=checkpoint,
+                                  num_agents=num_agents, deterministic=not stochastic)
+        if as_json:
+            clean = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in result.items()}
+            click.echo(json.dumps(clean))
+            return
+        for key, value in result.items():
+            if key == "reward_terms":
+                for name, term in value.items():
+                    click.echo(f"  {'reward: ' + name:<24} {_format_value(term)}")
+            else:
+                click.echo(f"{key:<26} {_format_value(value)}")
+
+    @main.command()
+    @click.argument("run")
+    @click.option("--results-dir", default="results", show_default=True, type=click.Path(file_okay=False))
+    def plot(run, results_dir):
+        """(Re)make plots/*.png of a run from its metrics.csv."""
+        from edubiped.plots import make_plots
+
+        run_dir = _find_run_dir(run, results_dir)
+        if not (run_dir / "metrics.csv").exists():
+            raise click.ClickException(f"{run_dir} has no metrics.csv")
+        try:
+            paths = make_plots(run_dir)
+        except ValueError as error:
+            raise click.ClickException(str(error)) from None
+        for path in paths:
+            click.echo(str(path))
+
+    @bench.command("train")
+    @click.option("--steps", default=40960, show_default=True, type=click.IntRange(min=1),
+                  help="Env steps to time (whole updates; at least one).")
+    @click.option("--config", "config_name", default="walk", show_default=True)
+    @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE")
+    @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+    def bench_train(steps, config_name, overrides, as_json):
+        """End-to-end training speed (rollout + update) in env steps per second."""
+        from edubiped.training import bench_training
+
+        with _one_line_errors():
+            config = _resolve_config(config_name, overrides, None, None, None, None)
+            result = bench_training(config, steps=steps, echo=(lambda _: None) if as_json else click.echo)
+        if as_json:
+            click.echo(json.dumps(result))
+            return
+        click.echo(f"{result['steps_per_second']:.0f} env steps/s end to end "
+                   f"({result['num_agents']} agents, {result['network']} networks, "
+                   f"{result['torch_threads']} torch threads); per 20480 steps: "
+                   f"rollout {result['rollout_seconds']:.2f} s, update {result['update_seconds']:.2f} s")
+
+
+def _find_run_dir(run, results_dir):
+    """A run id under results_dir, or a path to a run folder."""
+    for candidate in (Path(results_dir) / run, Path(run)):
+        if (candidate / "config.toml").exists() or (candidate / "metrics.csv").exists():
+            return candidate
+    raise click.ClickException(f"no run {run!r} (looked for {Path(results_dir) / run} and {run})")

@@ -63,12 +63,13 @@ PPO_KEYS = {
     "recurrent": (bool, False, lambda b: b is False, "false (recurrent policies are not implemented)"),
     "curiosity": (bool, False, lambda b: b is False, "false (curiosity is not implemented)"),
     "value_loss_coef": (float, 0.5, _non_negative, "a float ≥ 0"),
-    "clip_value_loss": (bool, True, None, "true or false"),
+    "clip_value_loss": (bool, False, None, "true or false"),
     "max_grad_norm": (float, 0.5, _positive, "a float > 0"),
     "adam_eps": (float, 1.0e-5, _positive, "a float > 0"),
     "init_log_std": (float, 0.0, lambda x: -5 <= x <= 2, "a float in [-5, 2]"),
     "obs_clip": (float, 10.0, _positive, "a float > 0"),
     "normalize_advantage": (bool, True, None, "true or false"),
+    "normalize_reward": (bool, True, None, "true or false (scale rewards by the std of the return)"),
 }
 
 RUN_KEYS = {

@@ -1,0 +1,103 @@
+"""Checkpoints: save atomically, load safely (``weights_only=True``), explain problems in one line.
+
+A checkpoint is a dict of tensors and plain Python types only: the trainer's ``state_dict()``
+(model and optimiser state_dicts, normaliser statistics, RNG states, step counters, the env's own state
+if it exposes ``get_state()``) plus ``format``, ``config`` (the resolved configuration), ``skill`` and
+``env``. Nothing else is ever unpickled, so a checkpoint from a stranger cannot run code.
+"""
+import os
+from pathlib import Path
+
+import torch
+
+FORMAT = "edubiped-ppo-v1"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used, explained in one line."""
+
+
+def atomic_torch_save(obj, path):
+    """Write to a temp file in the same folder, then os.replace: a crash never leaves half a file."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def make_checkpoint(trainer, config, skill, env_name):
+    checkpoint = trainer.state_dict()
+    checkpoint.update({"format": FORMAT, "config": config, "skill": skill, "env": env_name})
+    return checkpoint
+
+
+def save_checkpoint(path, trainer, config, skill, env_name):
+    atomic_torch_save(make_checkpoint(trainer, config, skill, env_name), path)
+
+
+def load_checkpoint(path):
+    """Load and sanity-check a checkpoint; raises CheckpointError with a one-line reason."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
+    try:
+        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # truncated file, not a torch file, or a forbidden pickle
+        reason = str(error).strip().splitlines()[0][:120] if str(error).strip() else type(error).__name__
+        raise CheckpointError(f"checkpoint {str(path)!r} is corrupt or not an edubiped checkpoint ({reason})") from None
+    if not isinstance(checkpoint, dict) or checkpoint.get("format") != FORMAT:
+        raise CheckpointError(f"checkpoint {str(path)!r} is not an edubiped PPO checkpoint (format {FORMAT})")
+    for key in ("model", "normalizer", "obs_dim", "act_dim", "config"):
+        if key not in checkpoint:
+            raise CheckpointError(f"checkpoint {str(path)!r} is incomplete: it has no {key!r}")
+    return checkpoint
+
+
+def check_compatible(checkpoint, obs_dim, act_dim, skill=None, path="checkpoint"):
+    """Refuse a checkpoint made for another observation size, action size or skill."""
+    if int(checkpoint["obs_dim"]) != int(obs_dim):
+        raise CheckpointError(
+            f"{path} expects observations of size {checkpoint['obs_dim']}, but this env gives {obs_dim}"
+        )
+    if int(checkpoint["act_dim"]) != int(act_dim):
+        raise CheckpointError(f"{path} has {checkpoint['act_dim']} actions, but this env has {act_dim}")
+    if skill is not None and checkpoint.get("skill") not in (None, skill):
+        raise CheckpointError(f"{path} was trained for skill {checkpoint['skill']!r}, not {skill!r}")
+
+
+def find_checkpoint(path_or_run, which="latest", results_dir="results"):
+    """Resolve a run folder / run id / file to a checkpoint path. ``which``: latest, best or a path."""
+    if which not in ("latest", "best"):
+        return Path(which)
+    candidate = Path(path_or_run)
+    if candidate.is_file():
+        return candidate
+    for run_dir in (candidate, Path(results_dir) / str(path_or_run)):
+        if (run_dir / "checkpoints").is_dir():
+            return run_dir / "checkpoints" / f"{which}.pt"
+    raise CheckpointError(f"no run or checkpoint at {str(path_or_run)!r} (looked in {results_dir}/ too)")
+
+
+def load_policy(path_or_run, checkpoint="latest", results_dir="results", seed=0):
+    """A :class:`edubiped.ppo.TrainedPolicy` from a run folder, run id or ``.pt`` file.
+
+    The result has ``act(obs, deterministic=True)`` and ``metadata`` (skill, obs_dim, act_dim,
+    env_steps, config, env), which is what ``edubiped play`` and ``evaluate`` need.
+    """
+    from edubiped.ppo import ActorCritic, RunningObsNormalizer, TrainedPolicy
+
+    path = find_checkpoint(path_or_run, checkpoint, results_dir)
+    data = load_checkpoint(path)
+    ppo = data["config"]["ppo"]
+    model = ActorCritic(int(data["obs_dim"]), int(data["act_dim"]), ppo["num_layers"], ppo["hidden_units"],
+                        ppo["activation"])
+    try:
+        model.load_state_dict(data["model"])
+    except RuntimeError as error:
+        raise CheckpointError(f"{path}: weights do not match its own config ({str(error).splitlines()[0]})") from None
+    normalizer = RunningObsNormalizer(int(data["obs_dim"]))
+    normalizer.load_state_dict(data["normalizer"])
+    metadata = {"skill": data.get("skill"), "obs_dim": int(data["obs_dim"]), "act_dim": int(data["act_dim"]),
+                "env_steps": int(data.get("env_steps", 0)), "config": data["config"], "env": data.get("env"),
+                "path": str(path)}
+    return TrainedPolicy(model, normalizer, metadata, seed=seed)

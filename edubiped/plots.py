@@ -1,0 +1,61 @@
+"""Learning-curve PNGs from a run's ``metrics.csv`` (matplotlib, Agg backend: no display needed)."""
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only; must come before pyplot is imported
+import matplotlib.pyplot as plt  # noqa: E402
+
+
+def _series(rows, key):
+    """(env_steps, value) pairs where the value is a finite number."""
+    points = [(r["env_steps"], r.get(key)) for r in rows]
+    points = [(x, y) for x, y in points if isinstance(y, (int, float)) and math.isfinite(y)]
+    return [p[0] for p in points], [p[1] for p in points]
+
+
+def _grid(rows, keys, title, path, columns=3):
+    keys = [k for k in keys if _series(rows, k)[0]]
+    if not keys:
+        return None
+    nrows = math.ceil(len(keys) / columns)
+    ncols = min(columns, len(keys))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.0 * nrows), squeeze=False)
+    for ax, key in zip(axes.flat, keys):
+        xs, ys = _series(rows, key)
+        ax.plot(xs, ys, lw=1.5)
+        ax.set_title(key.replace("reward/", "reward: "), fontsize=10)
+        ax.set_xlabel("env steps")
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(keys):]:
+        ax.axis("off")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def make_plots(run_dir):
+    """(Re)make ``plots/*.png`` for a run folder; returns the list of written paths."""
+    from edubiped.training import read_metrics
+
+    run_dir = Path(run_dir)
+    rows = read_metrics(run_dir)
+    if not rows:
+        raise ValueError(f"{run_dir / 'metrics.csv'} has no rows to plot")
+    out = run_dir / "plots"
+    out.mkdir(exist_ok=True)
+    term_keys = sorted({k for r in rows for k in r if k.startswith("reward/")})
+    written = [
+        _grid(rows, ["mean_return", "mean_length", "mean_reward", "mean_forward_speed", "falls"],
+              f"{run_dir.name}: episodes", out / "returns.png"),
+        _grid(rows, term_keys, f"{run_dir.name}: mean of each reward term per step", out / "reward_terms.png"),
+        _grid(rows, ["policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction",
+                     "explained_variance", "action_std", "grad_norm", "learning_rate"],
+              f"{run_dir.name}: PPO diagnostics", out / "losses.png"),
+        _grid(rows, ["steps_per_second", "rollout_seconds", "update_seconds"],
+              f"{run_dir.name}: speed", out / "speed.png"),
+    ]
+    return [p for p in written if p is not None]

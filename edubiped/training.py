@@ -1,0 +1,329 @@
+"""Training runs on disk: the run folder, metrics.csv, checkpoints, resume, evaluation.
+
+The run folder ``results/<run-id>/``::
+
+    config.toml            the resolved configuration (every key, defaults filled in)
+    metrics.csv            one row per PPO update
+    checkpoints/latest.pt  written after every update (what --resume continues from)
+    checkpoints/best.pt    the update with the best mean episode return so far
+    checkpoints/step_<N>.pt  every run.checkpoint_interval env steps
+    plots/*.png            learning curves, made at the end (or by `edubiped plot`)
+
+The CLI in ``cli_train.py`` is a thin layer over the functions here, so tests and notebooks can call
+them directly.
+"""
+import csv
+import math
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from edubiped import config as config_module
+from edubiped.checkpoints import (CheckpointError, check_compatible, find_checkpoint, load_checkpoint,
+                                  load_policy, save_checkpoint)
+from edubiped.ppo import PPOTrainer
+
+
+class RunError(ValueError):
+    """A problem with a run folder (exists already, missing, ...), in one line."""
+
+
+# -- environments --------------------------------------------------------------------------------
+def _make_biped(num_agents, skill, env_config, seed):
+    from edubiped.env import BipedVecEnv
+
+    return BipedVecEnv(num_agents=num_agents, skill=skill, config=env_config, seed=seed)
+
+
+def _make_toy(num_agents, skill, env_config, seed):
+    from edubiped.toy_env import PointMassVecEnv
+
+    return PointMassVecEnv(num_agents=num_agents, skill=skill, config=env_config, seed=seed)
+
+
+# run.env -> factory(num_agents, skill, env_config, seed). Tests or courses may add entries.
+ENV_FACTORIES = {"biped": _make_biped, "toy": _make_toy}
+
+
+def make_env(config, seed=None, num_agents=None):
+    """Build the vector env named by ``run.env`` from the ``[env]`` table.
+
+    ``skill`` and ``num_agents`` are passed as arguments, every other ``[env]`` key in ``config=``,
+    where the env validates it (a ValueError listing the valid keys becomes a ConfigError here).
+    """
+    env_table = dict(config["env"])
+    skill = env_table.pop("skill")
+    agents = env_table.pop("num_agents")
+    if num_agents is not None:
+        agents = num_agents
+    factory = ENV_FACTORIES[config["run"]["env"]]
+    try:
+        return factory(agents, skill, env_table, seed)
+    except ValueError as error:
+        raise config_module.ConfigError(f"[env]: {error}") from None
+
+
+# -- metrics.csv -----------------------------------------------------------------------------------
+class MetricsLog:
+    """Rows of numbers kept in memory and rewritten atomically to ``metrics.csv`` after each update
+    (a few hundred rows: rewriting is cheap, and a new reward term can add a column at any time)."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.rows = []
+
+    def load(self, keep_up_to_update=None):
+        """Read an existing file; drop rows after ``keep_up_to_update`` (they were not checkpointed)."""
+        if self.path.exists():
+            with open(self.path, newline="") as f:
+                for row in csv.DictReader(f):
+                    parsed = {k: _parse_number(v) for k, v in row.items()}
+                    if keep_up_to_update is None or parsed.get("update", 0) <= keep_up_to_update:
+                        self.rows.append(parsed)
+        return self
+
+    def append(self, row):
+        self.rows.append(dict(row))
+        self.write()
+
+    def write(self):
+        columns = []
+        for row in self.rows:
+            columns += [key for key in row if key not in columns]
+        tmp = self.path.with_name(f".{self.path.name}.tmp")
+        with open(tmp, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=columns, restval="")
+            writer.writeheader()
+            writer.writerows(self.rows)
+        os.replace(tmp, self.path)
+
+
+def _parse_number(text):
+    if text is None or text == "":
+        return float("nan")
+    try:
+        value = float(text)
+    except ValueError:
+        return text
+    return int(value) if value.is_integer() and "." not in text and "e" not in text.lower() else value
+
+
+def read_metrics(run_dir):
+    return MetricsLog(Path(run_dir) / "metrics.csv").load().rows
+
+
+# -- training --------------------------------------------------------------------------------------
+def prepare_run_dir(results_dir, run_id, resume=False, force=False):
+    """Create (or, with force, recreate) ``results_dir/run_id``; refuse to overwrite silently."""
+    if not run_id or run_id in (".", "..") or "/" in run_id or "\\" in run_id:
+        raise RunError(f"--run-id {run_id!r} must be a plain folder name (no '/' or '..')")
+    run_dir = Path(results_dir) / run_id
+    exists = run_dir.exists() and any(run_dir.iterdir())
+    if resume:
+        if not (run_dir / "checkpoints" / "latest.pt").exists():
+            raise RunError(f"cannot resume: {run_dir} has no checkpoints/latest.pt")
+        return run_dir
+    if exists and not force:
+        raise RunError(f"run {str(run_dir)!r} already exists; use --resume to continue it or --force to overwrite it")
+    if exists:
+        shutil.rmtree(run_dir)
+    (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+    return run_dir
+
+
+def train_run(config, run_dir, resume=False, initialize_from=None, echo=print, make_plots_at_end=True,
+              stop_after_updates=None):
+    """Train with a resolved ``config`` into ``run_dir``; returns the trainer.
+
+    ``resume``: continue from ``checkpoints/latest.pt`` (the config must be the run's own).
+    ``initialize_from``: a run folder or ``.pt`` whose weights and normaliser start this run.
+    ``stop_after_updates``: stop early after this many updates in this call (for tests).
+    KeyboardInterrupt stops cleanly after making sure latest.pt holds the last completed update.
+    """
+    run_dir = Path(run_dir)
+    (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(config["run"]["torch_threads"])  # on purpose: 2 cores shared with the env
+    env_name = config["run"]["env"]
+    skill = config["env"]["skill"]
+    seed = config["run"]["seed"]
+    env = make_env(config, seed=seed)
+    trainer = PPOTrainer(env, config["ppo"], seed=seed, device=config["run"]["device"])
+    latest = run_dir / "checkpoints" / "latest.pt"
+    metrics = MetricsLog(run_dir / "metrics.csv")
+    if resume:
+        checkpoint = load_checkpoint(latest)
+        check_compatible(checkpoint, trainer.obs_dim, trainer.act_dim, skill, path=str(latest))
+        trainer.load_state_dict(checkpoint)
+        metrics.load(keep_up_to_update=trainer.updates)
+        metrics.write()
+        echo(f"resuming {run_dir.name} at update {trainer.updates}, {trainer.env_steps} env steps")
+    else:
+        config_module.write_toml(config, run_dir / "config.toml")
+        if initialize_from is not None:
+            path = find_checkpoint(initialize_from, "latest", run_dir.parent)
+            checkpoint = load_checkpoint(path)
+            check_compatible(checkpoint, trainer.obs_dim, trainer.act_dim, skill, path=str(path))
+            trainer.load_state_dict(checkpoint, weights_only=True)
+            echo(f"initialised weights and normaliser from {path}")
+
+    def save(path):
+        save_checkpoint(path, trainer, config, skill, env_name)
+
+    interval = config["run"]["checkpoint_interval"]
+    saved_update = logged_update = trainer.updates
+    updates_this_call = 0
+    try:
+        while not trainer.done():
+            if stop_after_updates is not None and updates_this_call >= stop_after_updates:
+                break
+            steps_before = trainer.env_steps
+            row = trainer.train_one_update()
+            updates_this_call += 1
+            row["wall_seconds"] = (metrics.rows[-1]["wall_seconds"] if metrics.rows else 0.0) + \
+                row["rollout_seconds"] + row["update_seconds"]
+            if row["nan_stopped"]:
+                echo(f"warning: non-finite loss at update {trainer.updates}; update stopped, last good weights kept")
+            improved = row["episodes"] > 0 and row["mean_return"] > trainer.best_return
+            if improved:
+                trainer.best_return = row["mean_return"]
+            metrics.append(row)  # first the row, then the checkpoint: rows beyond it are dropped on resume
+            logged_update = trainer.updates
+            save(latest)
+            saved_update = trainer.updates
+            if improved:
+                save(run_dir / "checkpoints" / "best.pt")
+            if trainer.env_steps // interval > steps_before // interval:
+                save(run_dir / "checkpoints" / f"step_{trainer.env_steps}.pt")
+            echo(progress_line(row, config["ppo"]["max_steps"]))
+    except KeyboardInterrupt:
+        if saved_update != trainer.updates:  # interrupted between the update and its save
+            if logged_update != trainer.updates:
+                metrics.append(row)
+            save(latest)
+        echo(f"interrupted: checkpoints/latest.pt holds update {trainer.updates} "
+             f"({trainer.env_steps} env steps); continue with --resume")
+    finally:
+        env.close()
+    if make_plots_at_end and metrics.rows:
+        try:
+            from edubiped.plots import make_plots
+
+            make_plots(run_dir)
+        except Exception as error:  # a plotting problem must not lose a finished training
+            echo(f"warning: plots not made ({error})")
+    return trainer
+
+
+def progress_line(row, max_steps):
+    ret = "   n/a" if math.isnan(row["mean_return"]) else f"{row['mean_return']:8.2f}"
+    length = "n/a" if math.isnan(row["mean_length"]) else f"{row['mean_length']:.0f}"
+    return (f"update {row['update']:4d}  steps {row['env_steps']:>9d}/{max_steps}  "
+            f"{row['steps_per_second']:6.0f} steps/s  return {ret}  length {length}  "
+            f"kl {row['approx_kl']:.4f}  clip {row['clip_fraction']:.3f}  ev {row['explained_variance']:.2f}")
+
+
+# -- evaluation ------------------------------------------------------------------------------------
+def load_run_config(run_dir):
+    path = Path(run_dir) / "config.toml"
+    if not path.exists():
+        raise RunError(f"{run_dir} has no config.toml: is it a run folder?")
+    return config_module.load_config(path)
+
+
+def evaluate_run(run_dir, episodes=10, seed=1, checkpoint="latest", num_agents=None, deterministic=True):
+    """Run the policy for ``episodes`` episodes; return a dict of means (NaN where the env lacks a key).
+
+    Forward speed is the mean of ``info["pelvis_velocity"][:, 0]`` over all steps; distance per episode
+    is Σ v_x·dt using the env's ``control_dt`` (or ``dt``) if it has one; falls count episodes that
+    ended with ``info["fell"]``.
+    """
+    run_dir = Path(run_dir)
+    config = load_run_config(run_dir)
+    policy = load_policy(run_dir, checkpoint)
+    env = make_env(config, seed=seed, num_agents=num_agents or min(config["env"]["num_agents"], episodes))
+    check_compatible({"obs_dim": policy.obs_dim, "act_dim": policy.act_dim, "skill": policy.skill},
+                     env.single_observation_space.shape[0], env.single_action_space.shape[0],
+                     config["env"]["skill"], path=policy.metadata["path"])
+    dt = getattr(env, "control_dt", getattr(env, "dt", None))
+    n = env.num_envs
+    obs, _ = env.reset(seed=seed)
+    distance = np.zeros(n)
+    returns, lengths, distances, fell_flags = [], [], [], []
+    term_sums, speed_sum, step_count = {}, 0.0, 0
+    max_steps = 1_000_000 // n + 1000  # a safety net for envs whose episodes never end
+    for _ in range(max_steps):
+        obs, reward, terminated, truncated, info = env.step(policy.act(obs, deterministic))
+        step_count += n
+        for name, value in info.get("reward_terms", {}).items():
+            term_sums[name] = term_sums.get(name, 0.0) + float(np.sum(value))
+        if "pelvis_velocity" in info:
+            vx = np.asarray(info["pelvis_velocity"])[:, 0]
+            speed_sum += float(vx.sum())
+            if dt is not None:
+                distance += vx * dt
+        done = np.asarray(terminated) | np.asarray(truncated)
+        if "_episode" in info:
+            for i in np.flatnonzero(np.asarray(info["_episode"])):
+                returns.append(float(info["episode"]["r"][i]))
+                lengths.append(float(info["episode"]["l"][i]))
+                fell_flags.append(bool(np.asarray(info["fell"])[i]) if "fell" in info else False)
+                known = dt is not None and "pelvis_velocity" in info
+                distances.append(float(distance[i]) if known else float("nan"))
+        distance[done] = 0.0
+        if len(returns) >= episodes:
+            break
+    env.close()
+    k = min(episodes, len(returns))
+    has_speed = step_count > 0 and speed_sum != 0.0
+    return {
+        "run": run_dir.name,
+        "checkpoint": policy.metadata["path"],
+        "env_steps_trained": policy.metadata["env_steps"],
+        "episodes": k,
+        "mean_return": float(np.mean(returns[:k])) if k else float("nan"),
+        "mean_episode_length": float(np.mean(lengths[:k])) if k else float("nan"),
+        "falls": int(sum(fell_flags[:k])),
+        "mean_forward_speed": speed_sum / step_count if has_speed else float("nan"),
+        "mean_distance": float(np.mean(distances[:k])) if k else float("nan"),
+        "reward_terms": {name: total / step_count for name, total in term_sums.items()},
+    }
+
+
+# -- benchmark -------------------------------------------------------------------------------------
+def bench_training(config, steps=40960, echo=print):
+    """Train for ``steps`` env steps (no files) and time rollouts and updates separately.
+
+    The first call of the env (Numba compilation) is excluded by a few warm-up steps before timing.
+    """
+    torch.set_num_threads(config["run"]["torch_threads"])
+    env = make_env(config, seed=config["run"]["seed"])
+    trainer = PPOTrainer(env, config["ppo"], seed=config["run"]["seed"], device=config["run"]["device"])
+    for _ in range(3):  # warm-up: JIT compilation and first-touch allocations
+        obs, *_ = env.step(np.zeros((env.num_envs, trainer.act_dim), dtype=np.float32))
+    trainer.state.obs = np.asarray(obs, dtype=np.float32)
+    rollout_seconds = update_seconds = 0.0
+    done_steps = 0
+    while done_steps < steps:
+        row = trainer.train_one_update()
+        rollout_seconds += row["rollout_seconds"]
+        update_seconds += row["update_seconds"]
+        done_steps += trainer.steps_per_update
+        echo(f"  {done_steps} steps: {row['steps_per_second']:.0f} steps/s")
+    env.close()
+    per = 20480 / done_steps
+    return {
+        "steps": done_steps,
+        "num_agents": env.num_envs,
+        "steps_per_second": done_steps / (rollout_seconds + update_seconds),
+        "rollout_seconds": rollout_seconds * per,
+        "update_seconds": update_seconds * per,
+        "rollout_steps_per_second": done_steps / rollout_seconds,
+        "torch_threads": torch.get_num_threads(),
+        "network": f"{config['ppo']['num_layers']}x{config['ppo']['hidden_units']}",
+        "buffer_size": trainer.steps_per_update,
+        "env": config["run"]["env"],
+        "skill": config["env"]["skill"],
+    }
