@@ -1,0 +1,121 @@
+"""The 7-link, 14-DoF biped of the seed paper, as a ``physics.Model``.
+
+Frames: x forward, y left, z up (metres, kilograms, radians). Pelvis is the floating root; the
+torso hangs from it by a 2-DoF waist, each thigh by a 3-DoF hip, each shin by a 1-DoF knee and each
+foot by a 2-DoF ankle: 14 actuated degrees of freedom, nv = 6 + 14 = 20, nq = 21.
+
+Sign conventions of the joint angles (all 0 in the neutral, upright pose):
+  *_pitch about y: waist > 0 leans the torso forward; hip < 0 swings the thigh forward (flexion);
+                   knee > 0 bends the knee; ankle > 0 points the toes down.
+  *_roll about x:  > 0 tilts the child toward +y (left).  hip_*_yaw about z: > 0 turns toes left.
+
+Proportions (about 1.75 m, 60.4 kg; no arms, head mass in the torso):
+
+| body       | shape                          | mass kg | parent joint          |
+|------------|--------------------------------|---------|-----------------------|
+| pelvis     | box 0.20 x 0.30 x 0.16 m       | 12.0    | free (root)           |
+| torso      | capsule r 0.13, length 0.71 m  | 25.0    | waist pitch, roll     |
+| thigh_*    | capsule r 0.07, length 0.42 m  | 7.0     | hip pitch, roll, yaw  |
+| shin_*     | capsule r 0.05, length 0.42 m  | 3.5     | knee pitch            |
+| foot_*     | box 0.22 x 0.10 x 0.06 m       | 1.2     | ankle pitch, roll     |
+
+Inertias are those of solid cylinders and boxes of these sizes. Drive gains follow DeepMimic's PD
+gains for a humanoid of this size, raised at the ankles so the pair holds the body upright
+(2 kp_ankle > m g h_com ≈ 560 N m/rad).
+"""
+import numpy as np
+
+from physics.model import ModelBuilder
+
+THIGH_LENGTH = 0.42
+SHIN_LENGTH = 0.42
+ANKLE_HEIGHT = 0.075  # ankle joint above the sole
+HIP_BELOW_PELVIS = 0.08
+HIP_HALF_WIDTH = 0.09
+PELVIS_HEIGHT = ANKLE_HEIGHT + SHIN_LENGTH + THIGH_LENGTH + HIP_BELOW_PELVIS  # 0.995 m standing
+
+BODY_NAMES = ("pelvis", "torso", "thigh_left", "shin_left", "foot_left", "thigh_right", "shin_right",
+              "foot_right")
+FOOT_NAMES = ("foot_left", "foot_right")
+
+#: Per joint: (axis, lower, upper, stiffness kp N m/rad, damping kd N m s/rad, max torque N m).
+#: Roll limits are written for the left side; the right side mirrors them.
+JOINTS = {
+    "waist_pitch": ((0, 1, 0), -0.4, 0.9, 800.0, 80.0, 250.0),
+    "waist_roll": ((1, 0, 0), -0.4, 0.4, 800.0, 80.0, 250.0),
+    "hip_pitch": ((0, 1, 0), -1.8, 0.5, 600.0, 60.0, 250.0),
+    "hip_roll": ((1, 0, 0), -0.3, 0.6, 600.0, 60.0, 250.0),
+    "hip_yaw": ((0, 0, 1), -0.5, 0.5, 300.0, 30.0, 120.0),
+    "knee": ((0, 1, 0), -0.05, 2.3, 600.0, 60.0, 250.0),
+    "ankle_pitch": ((0, 1, 0), -0.7, 0.8, 500.0, 50.0, 150.0),
+    "ankle_roll": ((1, 0, 0), -0.4, 0.4, 300.0, 30.0, 100.0),
+}
+JOINT_DAMPING = 1.0  # N m s/rad, passive, on every joint
+ARMATURE = 0.02  # kg m², rotor-like inertia on every joint; keeps light chains well conditioned
+
+
+def _cylinder_inertia(mass, radius, length):
+    """Solid cylinder along z: I_zz = m r²/2, I_xx = I_yy = m (3 r² + L²)/12 (kg m²)."""
+    perpendicular = mass * (3 * radius**2 + length**2) / 12.0
+    return np.diag([perpendicular, perpendicular, 0.5 * mass * radius**2])
+
+
+def _box_inertia(mass, half_extents):
+    """Solid box: I_xx = m (b² + c²)/3 with half extents (a, b, c) (kg m²)."""
+    a, b, c = half_extents
+    return mass / 3.0 * np.diag([b * b + c * c, a * a + c * c, a * a + b * b])
+
+
+def _joint(side, name):
+    axis, lower, upper, kp, kd, max_torque = JOINTS[name]
+    if side == "right" and name.endswith("roll"):
+        lower, upper = -upper, -lower  # mirror image about the sagittal plane
+    full_name = name.replace("hip", f"hip_{side}").replace("knee", f"knee_{side}").replace(
+        "ankle", f"ankle_{side}")
+    return full_name, axis, lower, upper, kp, kd, max_torque
+
+
+def _add(builder, body, parent, joints, position, mass, inertia, com):
+    names, axes, lower, upper, kp, kd, max_torque = zip(*joints)
+    builder.add_body(body, parent=parent, axes=axes, joint_names=names, mass=mass, inertia=inertia,
+                     com=com, joint_position=position, lower=lower, upper=upper,
+                     stiffness=kp, damping_drive=kd, max_torque=max_torque,
+                     damping=JOINT_DAMPING, armature=ARMATURE)
+
+
+def build(friction=1.1):
+    """The biped as a ``physics.Model``, standing upright in its neutral pose at the origin.
+
+    friction: the floor's Coulomb coefficient μ (the paper's floor has "slightly higher friction").
+    """
+    builder = ModelBuilder(gravity=(0.0, 0.0, -9.81), friction=friction)
+    pelvis_half = (0.10, 0.15, 0.08)
+    builder.add_root("pelvis", mass=12.0, inertia=_box_inertia(12.0, pelvis_half),
+                     position=(0.0, 0.0, PELVIS_HEIGHT + 0.001))
+    builder.add_box("pelvis", pelvis_half)
+
+    torso_radius, torso_half_length = 0.13, 0.225
+    torso_centre = (0.0, 0.0, 0.10 + torso_half_length + torso_radius)
+    _add(builder, "torso", "pelvis", [_joint("", "waist_pitch"), _joint("", "waist_roll")],
+         position=(0.0, 0.0, pelvis_half[2]), mass=25.0,
+         inertia=_cylinder_inertia(25.0, torso_radius, 2 * (torso_half_length + torso_radius)),
+         com=torso_centre)
+    builder.add_capsule("torso", torso_radius, torso_half_length, position=torso_centre)
+
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        _add(builder, f"thigh_{side}", "pelvis",
+             [_joint(side, "hip_pitch"), _joint(side, "hip_roll"), _joint(side, "hip_yaw")],
+             position=(0.0, sign * HIP_HALF_WIDTH, -HIP_BELOW_PELVIS), mass=7.0,
+             inertia=_cylinder_inertia(7.0, 0.07, THIGH_LENGTH), com=(0.0, 0.0, -THIGH_LENGTH / 2))
+        builder.add_capsule(f"thigh_{side}", 0.07, THIGH_LENGTH / 2 - 0.07, position=(0.0, 0.0, -THIGH_LENGTH / 2))
+        _add(builder, f"shin_{side}", f"thigh_{side}", [_joint(side, "knee")],
+             position=(0.0, 0.0, -THIGH_LENGTH), mass=3.5,
+             inertia=_cylinder_inertia(3.5, 0.05, SHIN_LENGTH), com=(0.0, 0.0, -SHIN_LENGTH / 2))
+        builder.add_capsule(f"shin_{side}", 0.05, SHIN_LENGTH / 2 - 0.05, position=(0.0, 0.0, -SHIN_LENGTH / 2))
+        foot_half = (0.11, 0.05, 0.03)
+        foot_centre = (0.045, 0.0, -ANKLE_HEIGHT + foot_half[2])
+        _add(builder, f"foot_{side}", f"shin_{side}", [_joint(side, "ankle_pitch"), _joint(side, "ankle_roll")],
+             position=(0.0, 0.0, -SHIN_LENGTH), mass=1.2, inertia=_box_inertia(1.2, foot_half),
+             com=foot_centre)
+        builder.add_box(f"foot_{side}", foot_half, position=foot_centre)
+    return builder.build()

@@ -1,0 +1,86 @@
+"""Ground contact: where collision shapes touch the plane z = 0.
+
+Every shape owns fixed contact *slots* (a sphere 1, a capsule 2 — its two end caps —, a box its 8
+corners), so a contact keeps its identity from one step to the next and the solver can start from
+the impulse it found last time (warm starting). A slot is *active* when its point is closer to the
+ground than ``contact_margin``: contacts are made slightly before touching (speculative contacts)
+so that a falling body stops exactly at the surface instead of bouncing off it.
+"""
+import numpy as np
+from numba import njit
+
+from physics.model import BOX, CAPSULE, SPHERE
+
+
+@njit(cache=True)
+def ground_contacts_kernel(tree, data, point, distance, active):
+    """Fill per slot: the shape's lowest point near the ground (world, m), its height above the
+    ground (m; negative = penetration) and whether the slot is active.
+
+    Sphere: centre - r ẑ. Capsule: each end-cap centre - r ẑ. Box: each corner.
+    Needs ``forward_kinematics_kernel`` first.
+    """
+    corner = np.empty(3)
+    for s in range(tree.shape_type.shape[0]):
+        b = tree.shape_body[s]
+        R = data.R_world[b]
+        first = tree.shape_slot[s]
+        size = tree.shape_size[s]
+        # Shape centre and axes in world coordinates.
+        centre = data.p_world[b].copy()
+        R_shape = np.zeros((3, 3))
+        for r in range(3):
+            for k in range(3):
+                centre[r] += R[r, k] * tree.shape_position[s, k]
+                for m in range(3):
+                    R_shape[r, k] += R[r, m] * tree.shape_rotation[s, m, k]
+        kind = tree.shape_type[s]
+        if kind == SPHERE:
+            n_points = 1
+        elif kind == CAPSULE:
+            n_points = 2
+        else:
+            n_points = 8
+        for j in range(n_points):
+            slot = first + j
+            if kind == SPHERE:
+                for r in range(3):
+                    corner[r] = centre[r]
+                corner[2] -= size[0]
+            elif kind == CAPSULE:
+                sign = 1.0 if j == 0 else -1.0
+                for r in range(3):
+                    corner[r] = centre[r] + sign * size[1] * R_shape[r, 2]
+                corner[2] -= size[0]
+            else:
+                sx = 1.0 if (j & 1) else -1.0
+                sy = 1.0 if (j & 2) else -1.0
+                sz = 1.0 if (j & 4) else -1.0
+                for r in range(3):
+                    corner[r] = centre[r] + sx * size[0] * R_shape[r, 0] + sy * size[1] * R_shape[r, 1] \
+                        + sz * size[2] * R_shape[r, 2]
+            for r in range(3):
+                point[slot, r] = corner[r]
+            distance[slot] = corner[2]
+            active[slot] = corner[2] < tree.contact_margin
+
+
+@njit(cache=True)
+def point_jacobian_row(tree, data, body, point, direction, row):
+    """row = d^T J_p: the rate of the point's velocity along ``direction`` per unit of each q̇.
+
+    The point moves with ``body``; only the body's ancestors' degrees of freedom move it. Each
+    column of J_p is ω_j × p + v_O,j from the world-frame motion column ``S_world`` (spatial_v2 ``jcalc``
+    carried to world by forward kinematics).
+    """
+    for k in range(tree.nv):
+        row[k] = 0.0
+    i = body
+    while i >= 0:
+        for k in range(tree.n_dof[i]):
+            col = data.S_world[tree.v_index[i] + k]
+            vx = col[3] + col[1] * point[2] - col[2] * point[1]
+            vy = col[4] + col[2] * point[0] - col[0] * point[2]
+            vz = col[5] + col[0] * point[1] - col[1] * point[0]
+            row[tree.v_index[i] + k] = direction[0] * vx + direction[1] * vy + direction[2] * vz
+        i = tree.parent[i]

@@ -1,0 +1,437 @@
+"""Time stepping: N independent copies of a model, K sub-steps, in one jitted call.
+
+One sub-step of length dt (semi-implicit, velocity-level; Stewart-Trinkle / Anitescu-Potra style):
+
+1. Kinematics, bias forces C(q, q̇) (RNEA with q̈ = 0, gravity and external forces) and M(q) (CRBA).
+2. Forces known before the solve: PD drives as *stable PD* (Tan, Liu, Turk 2011),
+       τ_drive = kp (q̄ - q - dt q̇⁺) - kd q̇⁺,    clipped to ± max_torque,
+   joint damping -b q̇⁺ and the body servo (a spring-damper pulling one body toward a target pose
+   and velocity). The q̇⁺ (end-of-step velocity) terms are implicit: they add
+   dt (b + kd + dt kp) + armature to M's diagonal, giving M̃, so stiff drives stay stable at large dt.
+3. Unconstrained velocity:  M̃ (q̇* - q̇) = dt (τ - C).
+4. Constraints as velocity-level rows J q̇⁺ >= b_row, solved for impulses λ by projected Gauss-Seidel
+   (PGS, as in game engines): ground contact (normal λ_n >= 0, friction in the Coulomb disc
+   |λ_t| <= μ λ_n) and joint limits (one row, one side). q̇⁺ = q̇* + M̃⁻¹ Jᵀ λ.
+5. Positions from the new velocities (semi-implicit Euler; the root's quaternion by the exponential map).
+
+A copy whose state becomes NaN or inf, or faster than ``max_speed``, is flagged in ``scene.status``
+and not stepped further, so a caller can reset it instead of learning from it.
+"""
+from collections import namedtuple
+
+import numpy as np
+from numba import njit, prange
+
+from physics.contact import ground_contacts_kernel, point_jacobian_row
+from physics.dynamics import crba_kernel, forward_kinematics_kernel, make_data, rnea_kernel
+from physics.model import FREE
+from physics.spatial import quaternion_integrate
+
+OK = 0
+BLEW_UP = 1
+
+#: Per-copy state, inputs and outputs of N copies of one model (leading axis: copy).
+Scene = namedtuple(
+    "Scene",
+    [
+        # state
+        "q", "v", "time", "status",
+        # inputs, held over the sub-steps of a call
+        "drive_target",  # (N, nu) rad: PD targets of the actuated degrees of freedom
+        "external_force", "external_torque",  # (N, NB, 3) world frame, force applied at the COM
+        "servo_body",  # (N,) int, -1 = no servo
+        "servo_target_position", "servo_target_velocity",  # (N, 3) world
+        "servo_target_rotation",  # (N, 3, 3) world-from-body
+        "servo_stiffness", "servo_damping",  # (N, 6): angular (3) then linear (3), per world axis
+        "servo_max",  # (N, 2): largest servo torque (N m) and force (N)
+        # outputs of the last call
+        "servo_wrench",  # (N, 6) world torque and force the servo applied at its last sub-step
+        "contact_point", "contact_force",  # (N, n_slots, 3) world, N (last sub-step)
+        "contact_active",  # (N, n_slots) bool
+        "body_contact",  # (N, NB) bool: body pressed on the ground during any sub-step of the call
+        # solver memory (warm start)
+        "contact_impulse",  # (N, n_slots, 3): normal, tangent x, tangent y (N s)
+        "limit_impulse",  # (N, nv, 2): lower, upper (N m s)
+    ],
+)
+
+
+def make_scene(model, n_copies=1):
+    """N copies of ``model`` at its neutral configuration, at rest, drives targeting 0."""
+    t = model.tree
+    n = int(n_copies)
+    if n < 1:
+        raise ValueError(f"n_copies must be >= 1, got {n_copies}")
+    eye = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+    return Scene(
+        q=np.tile(model.neutral_configuration(), (n, 1)), v=np.zeros((n, t.nv)), time=np.zeros(n),
+        status=np.zeros(n, np.int64), drive_target=np.zeros((n, t.nu)),
+        external_force=np.zeros((n, t.n_bodies, 3)), external_torque=np.zeros((n, t.n_bodies, 3)),
+        servo_body=np.full(n, -1, np.int64), servo_target_position=np.zeros((n, 3)),
+        servo_target_velocity=np.zeros((n, 3)), servo_target_rotation=eye,
+        servo_stiffness=np.zeros((n, 6)), servo_damping=np.zeros((n, 6)),
+        servo_max=np.full((n, 2), np.inf), servo_wrench=np.zeros((n, 6)),
+        contact_point=np.zeros((n, t.n_slots, 3)), contact_force=np.zeros((n, t.n_slots, 3)),
+        contact_active=np.zeros((n, t.n_slots), np.bool_),
+        body_contact=np.zeros((n, t.n_bodies), np.bool_),
+        contact_impulse=np.zeros((n, t.n_slots, 3)), limit_impulse=np.zeros((n, t.nv, 2)),
+    )
+
+
+def reset_copy(scene, k, q, v=None):
+    """Put copy k at (q, v), clear its status, time, solver memory and inputs' outputs."""
+    scene.q[k] = q
+    scene.v[k] = 0.0 if v is None else v
+    scene.time[k] = 0.0
+    scene.status[k] = OK
+    scene.contact_impulse[k] = 0.0
+    scene.limit_impulse[k] = 0.0
+    scene.contact_active[k] = False
+    scene.body_contact[k] = False
+    scene.contact_force[k] = 0.0
+    scene.servo_wrench[k] = 0.0
+
+
+#: Sub-step workspace beyond the dynamics ``Data``: constraint rows and the Cholesky factor.
+Solver = namedtuple(
+    "Solver",
+    ["M_tilde", "L", "tau", "v_free", "dv", "J", "Y", "bias", "impulse", "A_diag", "row_slot",
+     "row_kind", "distance", "point", "active", "work"],
+)
+ROW_CONTACT = 0  # three rows: normal, tangent x, tangent y
+ROW_LOWER = 1
+ROW_UPPER = 2
+
+
+@njit(cache=True)
+def make_solver(tree):
+    nv = tree.nv
+    max_rows = 3 * tree.n_slots + 2 * nv
+    return Solver(
+        np.zeros((nv, nv)), np.zeros((nv, nv)), np.zeros(nv), np.zeros(nv), np.zeros(nv),
+        np.zeros((max_rows, nv)), np.zeros((max_rows, nv)), np.zeros(max_rows), np.zeros(max_rows),
+        np.zeros(max_rows), np.zeros(max_rows, np.int64), np.zeros(max_rows, np.int64),
+        np.zeros(tree.n_slots), np.zeros((tree.n_slots, 3)), np.zeros(tree.n_slots, np.bool_),
+        np.zeros(nv),
+    )
+
+
+@njit(cache=True)
+def cholesky(A, L, n):
+    """A = L Lᵀ for symmetric positive definite A (lower-triangular L)."""
+    for i in range(n):
+        for j in range(i + 1):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            if i == j:
+                L[i, i] = np.sqrt(s)
+            else:
+                L[i, j] = s / L[j, j]
+        for j in range(i + 1, n):
+            L[i, j] = 0.0
+
+
+@njit(cache=True)
+def cholesky_solve(L, b, x, n):
+    """x = (L Lᵀ)⁻¹ b by forward then back substitution (x may alias b)."""
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= L[i, k] * x[k]
+        x[i] = s / L[i, i]
+    for i in range(n - 1, -1, -1):
+        s = x[i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * x[k]
+        x[i] = s / L[i, i]
+
+
+@njit(cache=True)
+def _apply_body_forces(tree, data, scene, k):
+    """External forces and the servo, as spatial forces in body coordinates (``data.f_ext``)."""
+    for i in range(tree.n_bodies):
+        R = data.R_world[i]
+        for r in range(3):
+            f = 0.0
+            n = 0.0
+            for m in range(3):
+                f += R[m, r] * scene.external_force[k, i, m]
+                n += R[m, r] * scene.external_torque[k, i, m]
+            data.f_ext[i, r + 3] = f
+            data.f_ext[i, r] = n
+        c = tree.com[i]
+        fx, fy, fz = data.f_ext[i, 3], data.f_ext[i, 4], data.f_ext[i, 5]
+        data.f_ext[i, 0] += c[1] * fz - c[2] * fy
+        data.f_ext[i, 1] += c[2] * fx - c[0] * fz
+        data.f_ext[i, 2] += c[0] * fy - c[1] * fx
+    b = scene.servo_body[k]
+    if b < 0:
+        return
+    R = data.R_world[b]
+    Rt = scene.servo_target_rotation[k]
+    # Orientation error e = ½ vee(R_err - R_errᵀ), R_err = R* Rᵀ: sin(angle) · axis, world frame.
+    R_err = np.zeros((3, 3))
+    for r in range(3):
+        for c2 in range(3):
+            for m in range(3):
+                R_err[r, c2] += Rt[r, m] * R[c2, m]
+    error = np.array([0.5 * (R_err[2, 1] - R_err[1, 2]), 0.5 * (R_err[0, 2] - R_err[2, 0]),
+                      0.5 * (R_err[1, 0] - R_err[0, 1])])
+    omega = np.zeros(3)
+    velocity = np.zeros(3)
+    for r in range(3):
+        for m in range(3):
+            omega[r] += R[r, m] * data.v[b, m]
+            velocity[r] += R[r, m] * data.v[b, m + 3]
+    wrench = np.zeros(6)
+    for r in range(3):
+        wrench[r] = scene.servo_stiffness[k, r] * error[r] - scene.servo_damping[k, r] * omega[r]
+        wrench[r + 3] = scene.servo_stiffness[k, r + 3] * (scene.servo_target_position[k, r] - data.p_world[b, r]) \
+            + scene.servo_damping[k, r + 3] * (scene.servo_target_velocity[k, r] - velocity[r])
+    for part in range(2):
+        norm = np.sqrt(wrench[3 * part] ** 2 + wrench[3 * part + 1] ** 2 + wrench[3 * part + 2] ** 2)
+        if norm > scene.servo_max[k, part]:
+            for r in range(3):
+                wrench[3 * part + r] *= scene.servo_max[k, part] / norm
+    for r in range(6):
+        scene.servo_wrench[k, r] = wrench[r]
+    # Applied at the body origin: rotate into body coordinates.
+    for r in range(3):
+        n = 0.0
+        f = 0.0
+        for m in range(3):
+            n += R[m, r] * wrench[m]
+            f += R[m, r] * wrench[m + 3]
+        data.f_ext[b, r] += n
+        data.f_ext[b, r + 3] += f
+
+
+@njit(cache=True)
+def _add_row(solver, n_rows, slot, kind, bias):
+    solver.row_slot[n_rows] = slot
+    solver.row_kind[n_rows] = kind
+    solver.bias[n_rows] = bias
+    return n_rows + 1
+
+
+@njit(cache=True)
+def _finish_rows(tree, solver, n_rows):
+    """Y = M̃⁻¹ Jᵀ (one solve per row) and the diagonal of A = J M̃⁻¹ Jᵀ."""
+    nv = tree.nv
+    for r in range(n_rows):
+        cholesky_solve(solver.L, solver.J[r], solver.Y[r], nv)
+        s = 0.0
+        for c in range(nv):
+            s += solver.J[r, c] * solver.Y[r, c]
+        solver.A_diag[r] = s * (1.0 + 1e-6) + 1e-12  # tiny regularisation (constraint force mixing)
+
+
+@njit(cache=True)
+def _row_velocity(solver, r, v, nv):
+    s = 0.0
+    for c in range(nv):
+        s += solver.J[r, c] * v[c]
+    return s
+
+
+@njit(cache=True)
+def _apply_impulse(solver, r, delta, v, nv):
+    for c in range(nv):
+        v[c] += solver.Y[r, c] * delta
+
+
+@njit(cache=True)
+def substep_kernel(tree, data, solver, scene, k, dt):
+    """Advance copy k of the scene by one sub-step of dt seconds (see the module docstring)."""
+    nv = tree.nv
+    q = scene.q[k]
+    v = scene.v[k]
+    forward_kinematics_kernel(tree, data, q, v)
+    _apply_body_forces(tree, data, scene, k)
+    # 1. C(q, q̇) with gravity and external forces, and M(q).
+    for c in range(nv):
+        solver.work[c] = 0.0
+    rnea_kernel(tree, data, solver.work, solver.tau)  # solver.tau = C
+    crba_kernel(tree, data)
+    # 2. Drives (stable PD), damping and armature; implicit terms onto M̃'s diagonal.
+    for r in range(nv):
+        for c in range(nv):
+            solver.M_tilde[r, c] = data.M[r, c]
+    for j in range(nv):
+        solver.tau[j] = -solver.tau[j] - tree.damping[j] * v[j]
+        solver.M_tilde[j, j] += tree.armature[j] + dt * tree.damping[j]
+    for u in range(tree.nu):
+        j = tree.actuated_dof[u]
+        qj = q[tree.q_index[tree.dof_body[j]]]
+        kp, kd = tree.stiffness[j], tree.damping_drive[j]
+        drive = kp * (scene.drive_target[k, u] - qj - dt * v[j]) - kd * v[j]
+        limit = tree.max_torque[j]
+        if limit > 0.0 and abs(drive) > limit:
+            drive = limit if drive > 0.0 else -limit  # saturated: a constant torque, nothing implicit
+        else:
+            solver.M_tilde[j, j] += dt * (kd + dt * kp)
+        solver.tau[j] += drive
+    cholesky(solver.M_tilde, solver.L, nv)
+    # 3. Unconstrained velocity q̇* = q̇ + dt M̃⁻¹ (τ - C).
+    cholesky_solve(solver.L, solver.tau, solver.dv, nv)
+    for c in range(nv):
+        solver.v_free[c] = v[c] + dt * solver.dv[c]
+    # 4. Constraint rows: ground contacts, then joint limits.
+    ground_contacts_kernel(tree, data, solver.point, solver.distance, solver.active)
+    n_rows = 0
+    normal = np.array([0.0, 0.0, 1.0])
+    tangent_x = np.array([1.0, 0.0, 0.0])
+    tangent_y = np.array([0.0, 1.0, 0.0])
+    for s in range(tree.shape_type.shape[0]):
+        body = tree.shape_body[s]
+        n_points = tree.n_slots - tree.shape_slot[s] if s == tree.shape_type.shape[0] - 1 \
+            else tree.shape_slot[s + 1] - tree.shape_slot[s]
+        for j in range(n_points):
+            slot = tree.shape_slot[s] + j
+            if not solver.active[slot]:
+                scene.contact_impulse[k, slot, 0] = 0.0
+                scene.contact_impulse[k, slot, 1] = 0.0
+                scene.contact_impulse[k, slot, 2] = 0.0
+                continue
+            gap = solver.distance[slot]
+            # Approach at most by the gap in one step; push a penetration out a fraction erp per step.
+            if gap >= 0.0:
+                bias = -gap / dt
+            else:
+                bias = tree.contact_erp * max(-gap - tree.contact_slop, 0.0) / dt
+            point_jacobian_row(tree, data, body, solver.point[slot], normal, solver.J[n_rows])
+            n_rows = _add_row(solver, n_rows, slot, ROW_CONTACT, bias)
+            point_jacobian_row(tree, data, body, solver.point[slot], tangent_x, solver.J[n_rows])
+            n_rows = _add_row(solver, n_rows, slot, ROW_CONTACT, 0.0)
+            point_jacobian_row(tree, data, body, solver.point[slot], tangent_y, solver.J[n_rows])
+            n_rows = _add_row(solver, n_rows, slot, ROW_CONTACT, 0.0)
+    n_contact_rows = n_rows
+    limit_margin = 0.02  # rad: rows are made this close to a limit (speculative, as for contacts)
+    for j in range(6 if tree.joint_type[0] == FREE else 0, nv):
+        qj = q[tree.q_index[tree.dof_body[j]]]
+        for side in range(2):
+            gap = qj - tree.lower[j] if side == 0 else tree.upper[j] - qj
+            if not tree.has_limit[j] or gap > limit_margin:
+                scene.limit_impulse[k, j, side] = 0.0
+                continue
+            bias = -gap / dt if gap >= 0.0 else tree.limit_erp * (-gap) / dt
+            for c in range(nv):
+                solver.J[n_rows, c] = 0.0
+            solver.J[n_rows, j] = 1.0 if side == 0 else -1.0
+            n_rows = _add_row(solver, n_rows, j, ROW_LOWER + side, bias)
+    _finish_rows(tree, solver, n_rows)
+    # Warm start from last sub-step's impulses.
+    for c in range(nv):
+        v[c] = solver.v_free[c]
+    for r in range(n_rows):
+        if r < n_contact_rows:
+            solver.impulse[r] = scene.contact_impulse[k, solver.row_slot[r], (r - 0) % 3]
+        else:
+            solver.impulse[r] = scene.limit_impulse[k, solver.row_slot[r], solver.row_kind[r] - ROW_LOWER]
+        _apply_impulse(solver, r, solver.impulse[r], v, nv)
+    # Projected Gauss-Seidel over the rows.
+    mu = tree.friction
+    for iteration in range(tree.solver_iterations):
+        for r0 in range(0, n_contact_rows, 3):
+            r1, r2 = r0 + 1, r0 + 2
+            old = solver.impulse[r0]
+            new = max(0.0, old + (solver.bias[r0] - _row_velocity(solver, r0, v, nv)) / solver.A_diag[r0])
+            solver.impulse[r0] = new
+            _apply_impulse(solver, r0, new - old, v, nv)
+            old1, old2 = solver.impulse[r1], solver.impulse[r2]
+            new1 = old1 - _row_velocity(solver, r1, v, nv) / solver.A_diag[r1]
+            new2 = old2 - _row_velocity(solver, r2, v, nv) / solver.A_diag[r2]
+            bound = mu * new
+            norm = np.sqrt(new1 * new1 + new2 * new2)
+            if norm > bound:  # project onto the Coulomb disc |λ_t| <= μ λ_n
+                scale = bound / norm if norm > 0.0 else 0.0
+                new1 *= scale
+                new2 *= scale
+            solver.impulse[r1] = new1
+            solver.impulse[r2] = new2
+            _apply_impulse(solver, r1, new1 - old1, v, nv)
+            _apply_impulse(solver, r2, new2 - old2, v, nv)
+        for r in range(n_contact_rows, n_rows):
+            old = solver.impulse[r]
+            new = max(0.0, old + (solver.bias[r] - _row_velocity(solver, r, v, nv)) / solver.A_diag[r])
+            solver.impulse[r] = new
+            _apply_impulse(solver, r, new - old, v, nv)
+    # Remember impulses; report contact forces.
+    for slot in range(tree.n_slots):
+        scene.contact_active[k, slot] = solver.active[slot]
+        for r in range(3):
+            scene.contact_force[k, slot, r] = 0.0
+            scene.contact_point[k, slot, r] = solver.point[slot, r]
+    for r in range(n_rows):
+        if r < n_contact_rows:
+            slot = solver.row_slot[r]
+            scene.contact_impulse[k, slot, r % 3] = solver.impulse[r]
+        else:
+            scene.limit_impulse[k, solver.row_slot[r], solver.row_kind[r] - ROW_LOWER] = solver.impulse[r]
+    for r0 in range(0, n_contact_rows, 3):
+        slot = solver.row_slot[r0]
+        scene.contact_force[k, slot, 2] = solver.impulse[r0] / dt
+        scene.contact_force[k, slot, 0] = solver.impulse[r0 + 1] / dt
+        scene.contact_force[k, slot, 1] = solver.impulse[r0 + 2] / dt
+        if solver.impulse[r0] > 0.0:
+            for s in range(tree.shape_type.shape[0]):
+                last = tree.n_slots if s == tree.shape_type.shape[0] - 1 else tree.shape_slot[s + 1]
+                if tree.shape_slot[s] <= slot < last:
+                    scene.body_contact[k, tree.shape_body[s]] = True
+    # 5. Positions from the new velocities.
+    for i in range(tree.n_bodies):
+        qi, vi = tree.q_index[i], tree.v_index[i]
+        if tree.joint_type[i] == FREE:
+            R = data.R_world[i]
+            for r in range(3):
+                s = 0.0
+                for m in range(3):
+                    s += R[r, m] * v[vi + 3 + m]
+                q[qi + r] += dt * s
+            quaternion_integrate(q[qi + 3:qi + 7], v[vi:vi + 3], dt, solver.work[:4])
+            for r in range(4):
+                q[qi + 3 + r] = solver.work[r]
+        else:
+            q[qi] += dt * v[vi]
+    scene.time[k] += dt
+
+
+@njit(cache=True)
+def _blew_up(tree, q, v):
+    for x in q:
+        if not np.isfinite(x):
+            return True
+    for x in v:
+        if not np.isfinite(x) or abs(x) > tree.max_speed:
+            return True
+    return False
+
+
+@njit(cache=True, parallel=True)
+def step_kernel(tree, scene, dt, n_substeps):
+    """Advance every copy by n_substeps sub-steps of dt, in parallel over copies (prange)."""
+    for k in prange(scene.q.shape[0]):
+        if scene.status[k] != OK:
+            continue
+        data = make_data(tree)
+        solver = make_solver(tree)
+        for b in range(tree.n_bodies):
+            scene.body_contact[k, b] = False
+        for _ in range(n_substeps):
+            substep_kernel(tree, data, solver, scene, k, dt)
+            if _blew_up(tree, scene.q[k], scene.v[k]):
+                scene.status[k] = BLEW_UP
+                break
+
+
+def step(model, scene, dt=None, n_substeps=1):
+    """Advance all copies of ``scene`` by ``n_substeps`` steps of ``dt`` seconds (default
+    ``model.dt_default``) in one jitted, parallel call. Returns ``scene.status`` (0 ok, 1 blew up)."""
+    dt = model.dt_default if dt is None else float(dt)
+    if not dt > 0.0:
+        raise ValueError(f"dt must be > 0 seconds, got {dt}")
+    if int(n_substeps) < 1:
+        raise ValueError(f"n_substeps must be >= 1, got {n_substeps}")
+    step_kernel(model.tree, scene, dt, int(n_substeps))
+    return scene.status
