@@ -180,7 +180,7 @@ class SceneRenderer:
         positions = np.asarray(shape_position, dtype=float).reshape(-1, self.num_shapes, 3)
         roots = np.asarray(root_position, dtype=float).reshape(-1, 3)
         if len(rotations) != self.num_agents:
-            raise ValueError(f"got poses for {len(rotations)} agents, the renderer was built for {self.num_agents}")
+            raise ValueError(f"got poses for {len(rotations)} agent(s); this renderer draws {self.num_agents} agents")
 
         for agent, actors in enumerate(self.shape_actors):
             offset = self.agent_offsets[agent]
