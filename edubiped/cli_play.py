@@ -155,12 +155,15 @@ def _benchmark_figure():
 
         model = biped.build()
         q0 = model.neutral_configuration()
+        shape_poses = getattr(physics, "shape_poses", None)
+        if shape_poses is None:  # before physics re-exports it
+            from physics.dynamics import shape_poses
         shape_type, shape_size, shape_body = (model.tree.shape_type, model.tree.shape_size, model.tree.shape_body)
 
         def poses(time_s):
             q = q0.copy()
             q[0] += 1.0 * time_s  # slide forward so the camera has to follow
-            return physics.shape_poses(model, q)
+            return shape_poses(model, q)
 
         return "biped", (shape_type, shape_size, shape_body, model.body_names), poses
     except (ImportError, AttributeError):

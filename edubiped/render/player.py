@@ -147,8 +147,11 @@ class EnvRenderer:
             pelvis = np.asarray(info["pelvis_position"], dtype=float)
         else:
             pelvis = np.asarray(self.env.q[0:3], dtype=float)
-        hud = hud_from_info(info, skill=getattr(self.env, "skill", None))
-        hud.update(hud_extra or {})
+        hud_extra = dict(hud_extra or {})
+        # The player's chosen skill (live) wins over the env's, and stays first in the HUD.
+        skill = hud_extra.pop("skill", None) or info.get("skill") or getattr(self.env, "skill", None)
+        hud = hud_from_info({**info, "skill": skill} if skill else info)
+        hud.update(hud_extra)
         overlays = self.scene.overlays_visible
         self.scene.update(
             rotation, position, pelvis, hud=hud,

@@ -54,6 +54,9 @@ class Recorder:
             self._writer = imageio.get_writer(
                 self.temporary_path, format="FFMPEG", fps=self.fps, codec="libx264", quality=7,
                 macro_block_size=MACRO_BLOCK, pixelformat="yuv420p",
+                # x264's default preset ("medium") took longer than rendering the frame; veryfast is
+                # about 3x quicker for a slightly larger file.
+                output_params=["-preset", "veryfast"],
             )
         else:
             # The pillow GIF writer takes the frame duration in milliseconds; loop=0 repeats forever.

@@ -138,11 +138,14 @@ class SceneRenderer:
 
         # One actor per (agent, shape); the mesh stays in the shape frame and only user_matrix moves it.
         meshes = [shape_mesh(pyvista, t, s) for t, s in zip(self.shape_type, self.shape_size)]
+        # Colour by rank among the bodies that carry shapes (joint-only bodies in between would
+        # otherwise make far-apart bodies share a palette entry).
+        body_rank = {body: rank for rank, body in enumerate(np.unique(self.shape_body))}
+        colours = [BODY_PALETTE[body_rank[body] % len(BODY_PALETTE)] for body in self.shape_body]
         self.shape_actors = [
             [
-                self.plotter.add_mesh(mesh.copy(), color=BODY_PALETTE[body % len(BODY_PALETTE)],
-                                      smooth_shading=kind != BOX, specular=0.3)
-                for mesh, body, kind in zip(meshes, self.shape_body, self.shape_type)
+                self.plotter.add_mesh(mesh.copy(), color=colour, smooth_shading=kind != BOX, specular=0.3)
+                for mesh, colour, kind in zip(meshes, colours, self.shape_type)
             ]
             for _ in range(self.num_agents)
         ]
