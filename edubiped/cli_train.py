@@ -77,6 +77,8 @@ def register(main, bench):
         if sum([resume, force, initialize_from is not None]) > 1:
             raise click.UsageError("use only one of --resume, --force and --initialize-from")
         with _one_line_errors():
+            if not resume:  # check the configuration before touching the run folder
+                config = _resolve_config(config_name, overrides, seed, num_agents, max_steps, device)
             run_dir = prepare_run_dir(results_dir, run_id, resume=resume, force=force)
             if resume:
                 # A resumed run keeps its own configuration; only --max-steps may extend it.
@@ -90,8 +92,6 @@ def register(main, bench):
                                                     ("--num-agents", num_agents), ("--device", device)) if value]
                 if ignored:
                     click.echo(f"note: resuming uses {run_dir / 'config.toml'}; ignored {', '.join(ignored)}")
-            else:
-                config = _resolve_config(config_name, overrides, seed, num_agents, max_steps, device)
             train_run(config, run_dir, resume=resume, initialize_from=initialize_from, echo=click.echo)
         click.echo(f"done: {run_dir}")
 
