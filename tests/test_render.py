@@ -288,3 +288,13 @@ def test_cli_play_help_shows_the_keys_and_rejects_bad_extensions():
     bad = subprocess.run([sys.executable, "-m", "edubiped.cli", "play", "--headless", "--record", "x.avi"],
                          capture_output=True, text=True)
     assert bad.returncode != 0 and "'.avi'" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_live_viewer_without_a_display_says_how_to_record(monkeypatch):
+    from edubiped.render.player import play
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(RenderUnavailable) as error:
+        play(lambda render_mode: StickFigureEnv(render_mode), ZeroPolicy())
+    assert "\n" not in str(error.value) and "--record" in str(error.value)

@@ -216,12 +216,14 @@ def play(make_env, policy, *, episodes=1, seconds=None, record=None, determinist
     controls = PlayerControls(target_speed=speed, skill=skill, skills=skills)
     policies_by_skill = dict(policies_by_skill or {})
 
-    renderer = EnvRenderer(env, live=record is None, window_size=window_size)
-    recorder = Recorder(record, fps=fps) if record is not None else None
-    if recorder is None:
-        bind_player_keys(renderer.scene, controls)
     summaries = []
+    renderer = recorder = None
     try:
+        renderer = EnvRenderer(env, live=record is None, window_size=window_size)
+        if record is None:
+            bind_player_keys(renderer.scene, controls)
+        else:
+            recorder = Recorder(record, fps=fps)
         episode = 0
         while (recorder is None and not controls.quit) or (recorder is not None and episode < episodes):
             summaries.append(_run_episode(env, policy, policies_by_skill, renderer, recorder, controls,
@@ -229,15 +231,13 @@ def play(make_env, policy, *, episodes=1, seconds=None, record=None, determinist
             if on_episode_end is not None:
                 on_episode_end(episode, summaries[-1])
             episode += 1
-    except BaseException:
         if recorder is not None:
-            recorder.abort()
-        raise
-    else:
-        if recorder is not None:
-            recorder.close()
+            recorder.close()  # publish the video only after every episode was recorded
     finally:
-        renderer.close()
+        if recorder is not None:
+            recorder.abort()  # no-op after close(); removes the partial file after an error or Ctrl-C
+        if renderer is not None:
+            renderer.close()
         if hasattr(env, "close"):
             env.close()
     return summaries
