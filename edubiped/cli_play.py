@@ -173,6 +173,16 @@ def _benchmark_figure():
             lambda time_s: stick_figure_poses(time_s, speed=1.0, swing=0.4))
 
 
+def _cpu_name():
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def benchmark_render(frames=60, window_size=(640, 480), agent_counts=(1, 8)):
     """Time SceneRenderer.update + frame off screen, and with MP4 encoding; returns a dict."""
     import os
@@ -187,8 +197,7 @@ def benchmark_render(frames=60, window_size=(640, 480), agent_counts=(1, 8)):
     gl_window = ensure_offscreen_rendering()
     figure, (shape_type, shape_size, shape_body, body_names), poses = _benchmark_figure()
     result = {"figure": figure, "shapes": len(shape_type), "frames": frames, "window_size": list(window_size),
-              "gl_window": gl_window, "machine": f"{platform.processor() or platform.machine()}, "
-                                                 f"{os.cpu_count()} CPUs", "agents": {}}
+              "gl_window": gl_window, "machine": f"{_cpu_name()}, {os.cpu_count()} CPUs", "agents": {}}
     for agents in agent_counts:
         scene = SceneRenderer(shape_type, shape_size, shape_body, body_names, num_agents=agents,
                               window_size=window_size)

@@ -26,6 +26,7 @@ AGENT_SPACING_M = 1.5  # agents stand side by side along +y, this far apart
 NEWTONS_PER_METRE = 800.0  # force arrows: about one body weight of force is one metre long
 CAMERA_SMOOTHING = 0.15  # fraction of the remaining distance the camera moves per frame
 CAMERA_DIRECTION = np.array([0.45, -1.0, 0.25])  # from the focus towards the camera: front-left, raised
+CAMERA_DIRECTION_ROW = np.array([1.0, -0.3, 0.3])  # several agents: face the row, so all are in view
 
 
 def shape_mesh(pyvista, shape_type, size):
@@ -166,7 +167,9 @@ class SceneRenderer:
         self.key_table_actor = None  # added by show_key_table() in the live viewer
 
         self._camera_focus = None  # smoothed pelvis position the camera looks at
-        self._camera_distance = 4.5 + 0.6 * AGENT_SPACING_M * (self.num_agents - 1)
+        row_width = AGENT_SPACING_M * (self.num_agents - 1)
+        self._camera_distance = 4.5 + 0.95 * row_width
+        self._camera_direction = CAMERA_DIRECTION if self.num_agents == 1 else CAMERA_DIRECTION_ROW
         self._has_shown = False
 
     # ----- per frame --------------------------------------------------------------------------------
@@ -261,7 +264,7 @@ class SceneRenderer:
         camera = self.plotter.camera
         if self._camera_focus is None:
             self._camera_focus = focus_target
-            direction = CAMERA_DIRECTION / np.linalg.norm(CAMERA_DIRECTION)
+            direction = self._camera_direction / np.linalg.norm(self._camera_direction)
             camera.focal_point = tuple(focus_target)
             camera.position = tuple(focus_target + self._camera_distance * direction)
             camera.up = (0.0, 0.0, 1.0)
