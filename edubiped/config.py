@@ -76,7 +76,8 @@ RUN_KEYS = {
     "env": (str, "biped", lambda s: s in ("biped", "toy"), '"biped" or "toy" (a point-mass test env)'),
     "seed": (int, 0, _non_negative, "an int ≥ 0"),
     "device": (str, "cpu", lambda s: s in ("cpu", "cuda"), '"cpu" or "cuda"'),
-    "torch_threads": (int, 2, _positive, "an int > 0"),
+    "torch_threads": (int, 2, _positive, "an int > 0 (torch threads for the PPO update)"),
+    "rollout_threads": (int, 1, _positive, "an int > 0 (torch threads while collecting a rollout)"),
     "checkpoint_interval": (int, 200_000, _positive, "an int > 0 (env steps between step_<N>.pt)"),
 }
 

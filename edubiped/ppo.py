@@ -405,8 +405,10 @@ class PPOTrainer:
     always run on a CPU copy of the model (small batches are faster on the CPU than over PCIe).
     """
 
-    def __init__(self, env, ppo, seed=0, device="cpu"):
+    def __init__(self, env, ppo, seed=0, device="cpu", rollout_threads=None):
         self.env = env
+        # Rollout matrices are tiny (N × 512): a second thread helps little and competes with the env.
+        self.rollout_threads = rollout_threads
         self.ppo = dict(ppo)
         self.device = torch.device(device)
         self.obs_dim = int(env.single_observation_space.shape[0])
@@ -447,8 +449,12 @@ class PPOTrainer:
         ppo = self.ppo
         start = time.perf_counter()
         self.rollout_model.eval()
+        update_threads = torch.get_num_threads()
+        if self.rollout_threads:
+            torch.set_num_threads(min(self.rollout_threads, update_threads))
         rollout = collect_rollout(self.env, self.rollout_model, self.normalizer, self.state,
                                   self.steps_per_agent, ppo["time_horizon"], self.generator, ppo["gamma"])
+        torch.set_num_threads(update_threads)
         rewards = rollout["rewards"]
         if ppo["normalize_reward"]:
             # Scale (never shift) rewards by the std of the discounted return, so value targets are

@@ -150,7 +150,8 @@ def train_run(config, run_dir, resume=False, initialize_from=None, echo=print, m
     skill = config["env"]["skill"]
     seed = config["run"]["seed"]
     env = make_env(config, seed=seed)
-    trainer = PPOTrainer(env, config["ppo"], seed=seed, device=config["run"]["device"])
+    trainer = PPOTrainer(env, config["ppo"], seed=seed, device=config["run"]["device"],
+                         rollout_threads=config["run"]["rollout_threads"])
     latest = run_dir / "checkpoints" / "latest.pt"
     metrics = MetricsLog(run_dir / "metrics.csv")
     if resume:
@@ -300,7 +301,8 @@ def bench_training(config, steps=40960, echo=print):
     """
     torch.set_num_threads(config["run"]["torch_threads"])
     env = make_env(config, seed=config["run"]["seed"])
-    trainer = PPOTrainer(env, config["ppo"], seed=config["run"]["seed"], device=config["run"]["device"])
+    trainer = PPOTrainer(env, config["ppo"], seed=config["run"]["seed"], device=config["run"]["device"],
+                         rollout_threads=config["run"]["rollout_threads"])
     for _ in range(3):  # warm-up: JIT compilation and first-touch allocations
         obs, *_ = env.step(np.zeros((env.num_envs, trainer.act_dim), dtype=np.float32))
     trainer.state.obs = np.asarray(obs, dtype=np.float32)
