@@ -39,7 +39,7 @@ Tree = namedtuple(
         "n_bodies", "nq", "nv", "nu",
         "parent", "joint_type", "joint_axis", "q_index", "v_index", "n_dof",
         "X_tree", "E_tree", "r_tree", "inertia", "mass", "com",
-        "dof_body", "lower", "upper", "has_limit", "damping", "armature",
+        "dof_body", "dof_parent", "lower", "upper", "has_limit", "damping", "armature",
         "stiffness", "damping_drive", "max_torque", "actuated_dof",
         "shape_type", "shape_body", "shape_size", "shape_rotation", "shape_position",
         "shape_slot", "n_slots",
@@ -299,6 +299,12 @@ class ModelBuilder:
                     raise ModelError(f"body {b['name']!r} has mass {b['mass']}: mass must be > 0 kg")
                 inertia[i] = spatial_inertia(b["mass"], b["com"], b["inertia"])
         dof_body = np.concatenate([[i] * n_dof[i] for i in range(nb)]).astype(np.int64)
+        # The parent of each degree of freedom in the expanded tree (Featherstone §6.5): the previous
+        # DoF of the same joint, or the last DoF of the parent body's joint; -1 for the first.
+        dof_parent = np.array([j - 1 if j > v_index[dof_body[j]] else
+                               (v_index[self._bodies[dof_body[j]]["parent"]] + n_dof[self._bodies[dof_body[j]]["parent"]] - 1
+                                if self._bodies[dof_body[j]]["parent"] >= 0 else -1)
+                               for j in range(nv)], dtype=np.int64)
         d = {key: np.array([dof[key] for dof in self._dofs], dtype=float)
              for key in ("lower", "upper", "damping", "armature", "stiffness", "damping_drive", "max_torque")}
         has_limit = np.array([dof["limited"] for dof in self._dofs], dtype=np.bool_)
@@ -318,7 +324,7 @@ class ModelBuilder:
             r_tree=np.array([b["r"] for b in self._bodies]),
             inertia=inertia, mass=np.array([b["mass"] for b in self._bodies]),
             com=np.array([b["com"] for b in self._bodies]),
-            dof_body=dof_body, has_limit=has_limit, actuated_dof=actuated,
+            dof_body=dof_body, dof_parent=dof_parent, has_limit=has_limit, actuated_dof=actuated,
             shape_type=np.array([s["type"] for s in shapes], dtype=np.int64),
             shape_body=np.array([s["body"] for s in shapes], dtype=np.int64),
             shape_size=np.array([s["size"] for s in shapes]).reshape(len(shapes), 3),

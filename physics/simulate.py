@@ -95,8 +95,8 @@ def reset_copy(scene, k, q, v=None):
 #: Sub-step workspace beyond the dynamics ``Data``: constraint rows and the Cholesky factor.
 Solver = namedtuple(
     "Solver",
-    ["M_tilde", "L", "tau", "v_free", "dv", "J", "Y", "bias", "impulse", "A_diag", "row_slot",
-     "row_kind", "distance", "point", "active", "work"],
+    ["M_tilde", "tau", "v_free", "dv", "J", "Y", "bias", "impulse", "A_diag", "row_slot",
+     "row_kind", "distance", "point", "active", "work", "servo_jacobian"],
 )
 ROW_CONTACT = 0  # three rows: normal, tangent x, tangent y
 ROW_LOWER = 1
@@ -108,48 +108,57 @@ def make_solver(tree):
     nv = tree.nv
     max_rows = 3 * tree.n_slots + 2 * nv
     return Solver(
-        np.zeros((nv, nv)), np.zeros((nv, nv)), np.zeros(nv), np.zeros(nv), np.zeros(nv),
+        np.zeros((nv, nv)), np.zeros(nv), np.zeros(nv), np.zeros(nv),
         np.zeros((max_rows, nv)), np.zeros((max_rows, nv)), np.zeros(max_rows), np.zeros(max_rows),
         np.zeros(max_rows), np.zeros(max_rows, np.int64), np.zeros(max_rows, np.int64),
         np.zeros(tree.n_slots), np.zeros((tree.n_slots, 3)), np.zeros(tree.n_slots, np.bool_),
-        np.zeros(nv),
+        np.zeros(nv), np.zeros((6, nv)),
     )
 
 
 @njit(cache=True)
-def cholesky(A, L, n):
-    """A = L Lᵀ for symmetric positive definite A (lower-triangular L)."""
-    for i in range(n):
-        for j in range(i + 1):
-            s = A[i, j]
-            for k in range(j):
-                s -= L[i, k] * L[j, k]
-            if i == j:
-                L[i, i] = np.sqrt(s)
-            else:
-                L[i, j] = s / L[j, j]
-        for j in range(i + 1, n):
-            L[i, j] = 0.0
+def ltdl(tree, H):
+    """Factor H = Lᵀ D L in place, exploiting the tree's sparsity (Featherstone Table 6.3).
+
+    H_ij is zero unless DoF i is an ancestor of j or the reverse, and L keeps that pattern (no
+    fill-in), so walking up the DoF-parent array λ visits only the entries that can be non-zero.
+    Afterwards H's diagonal holds D and H[k, i] (i an ancestor of k) holds L_ki.
+    """
+    for k in range(tree.nv - 1, -1, -1):
+        i = tree.dof_parent[k]
+        while i >= 0:
+            a = H[k, i] / H[k, k]
+            j = i
+            while j >= 0:
+                H[i, j] -= a * H[k, j]
+                j = tree.dof_parent[j]
+            H[k, i] = a
+            i = tree.dof_parent[i]
 
 
 @njit(cache=True)
-def cholesky_solve(L, b, x, n):
-    """x = (L Lᵀ)⁻¹ b by forward then back substitution (x may alias b)."""
+def ltdl_solve(tree, LD, b, x):
+    """x = H⁻¹ b with H = Lᵀ D L from ``ltdl`` (Featherstone Table 6.4); x may alias b."""
+    n = tree.nv
     for i in range(n):
-        s = b[i]
-        for k in range(i):
-            s -= L[i, k] * x[k]
-        x[i] = s / L[i, i]
-    for i in range(n - 1, -1, -1):
-        s = x[i]
-        for k in range(i + 1, n):
-            s -= L[k, i] * x[k]
-        x[i] = s / L[i, i]
+        x[i] = b[i]
+    for i in range(n - 1, -1, -1):  # x = L⁻ᵀ x
+        j = tree.dof_parent[i]
+        while j >= 0:
+            x[j] -= LD[i, j] * x[i]
+            j = tree.dof_parent[j]
+    for i in range(n):  # x = D⁻¹ x
+        x[i] /= LD[i, i]
+    for i in range(n):  # x = L⁻¹ x
+        j = tree.dof_parent[i]
+        while j >= 0:
+            x[i] -= LD[i, j] * x[j]
+            j = tree.dof_parent[j]
 
 
 @njit(cache=True)
 def _apply_body_forces(tree, data, scene, k):
-    """External forces and the servo, as spatial forces in body coordinates (``data.f_ext``)."""
+    """External forces as spatial forces in body coordinates (``data.f_ext``)."""
     for i in range(tree.n_bodies):
         R = data.R_world[i]
         for r in range(3):
@@ -165,17 +174,28 @@ def _apply_body_forces(tree, data, scene, k):
         data.f_ext[i, 0] += c[1] * fz - c[2] * fy
         data.f_ext[i, 1] += c[2] * fx - c[0] * fz
         data.f_ext[i, 2] += c[0] * fy - c[1] * fx
+
+
+@njit(cache=True)
+def _servo(tree, data, solver, scene, k, dt):
+    """The body servo as a *stable* PD in Cartesian space, applied through the body's Jacobian.
+
+        F = Kp (p* - p - dt ṗ⁺) + Kd (v* - ṗ⁺),   N = Kp_ω e - Kd_ω ω⁺,   τ += J_pᵀ F + J_ωᵀ N
+    with e = ½ vee(R* Rᵀ - R R*ᵀ) (sin of the error angle about its axis, world). As for the drives,
+    the ⁺ (end-of-step) terms go implicitly into M̃ += dt J_pᵀ (Kd + dt Kp) J_p (and the same for ω),
+    which keeps stiff assistant gains stable on light bodies. A saturated part is explicit.
+    """
     b = scene.servo_body[k]
     if b < 0:
         return
+    nv = tree.nv
     R = data.R_world[b]
     Rt = scene.servo_target_rotation[k]
-    # Orientation error e = ½ vee(R_err - R_errᵀ), R_err = R* Rᵀ: sin(angle) · axis, world frame.
     R_err = np.zeros((3, 3))
     for r in range(3):
-        for c2 in range(3):
+        for c in range(3):
             for m in range(3):
-                R_err[r, c2] += Rt[r, m] * R[c2, m]
+                R_err[r, c] += Rt[r, m] * R[c, m]
     error = np.array([0.5 * (R_err[2, 1] - R_err[1, 2]), 0.5 * (R_err[0, 2] - R_err[2, 0]),
                       0.5 * (R_err[1, 0] - R_err[0, 1])])
     omega = np.zeros(3)
@@ -185,26 +205,45 @@ def _apply_body_forces(tree, data, scene, k):
             omega[r] += R[r, m] * data.v[b, m]
             velocity[r] += R[r, m] * data.v[b, m + 3]
     wrench = np.zeros(6)
+    kp, kd = scene.servo_stiffness[k], scene.servo_damping[k]
     for r in range(3):
-        wrench[r] = scene.servo_stiffness[k, r] * error[r] - scene.servo_damping[k, r] * omega[r]
-        wrench[r + 3] = scene.servo_stiffness[k, r + 3] * (scene.servo_target_position[k, r] - data.p_world[b, r]) \
-            + scene.servo_damping[k, r + 3] * (scene.servo_target_velocity[k, r] - velocity[r])
+        wrench[r] = kp[r] * (error[r] - dt * omega[r]) - kd[r] * omega[r]
+        wrench[r + 3] = kp[r + 3] * (scene.servo_target_position[k, r] - data.p_world[b, r] - dt * velocity[r]) \
+            + kd[r + 3] * (scene.servo_target_velocity[k, r] - velocity[r])
+    saturated = np.zeros(2, np.bool_)
     for part in range(2):
         norm = np.sqrt(wrench[3 * part] ** 2 + wrench[3 * part + 1] ** 2 + wrench[3 * part + 2] ** 2)
         if norm > scene.servo_max[k, part]:
+            saturated[part] = True
             for r in range(3):
                 wrench[3 * part + r] *= scene.servo_max[k, part] / norm
     for r in range(6):
         scene.servo_wrench[k, r] = wrench[r]
-    # Applied at the body origin: rotate into body coordinates.
-    for r in range(3):
-        n = 0.0
-        f = 0.0
-        for m in range(3):
-            n += R[m, r] * wrench[m]
-            f += R[m, r] * wrench[m + 3]
-        data.f_ext[b, r] += n
-        data.f_ext[b, r + 3] += f
+    # Body Jacobian rows in world axes: angular (ω = Σ ω-columns) and linear at the body origin.
+    J = solver.servo_jacobian
+    for r in range(6):
+        for c in range(nv):
+            J[r, c] = 0.0
+    origin = data.p_world[b]
+    i = b
+    while i >= 0:
+        for d in range(tree.n_dof[i]):
+            c = tree.v_index[i] + d
+            col = data.S_world[c]
+            J[0, c], J[1, c], J[2, c] = col[0], col[1], col[2]
+            J[3, c] = col[3] + col[1] * origin[2] - col[2] * origin[1]
+            J[4, c] = col[4] + col[2] * origin[0] - col[0] * origin[2]
+            J[5, c] = col[5] + col[0] * origin[1] - col[1] * origin[0]
+        i = tree.parent[i]
+    for r in range(6):
+        gain = 0.0 if saturated[r // 3] else dt * (kd[r] + dt * kp[r])
+        for c in range(nv):
+            if J[r, c] == 0.0:
+                continue
+            solver.tau[c] += J[r, c] * wrench[r]
+            if gain != 0.0:
+                for c2 in range(nv):
+                    solver.M_tilde[c, c2] += gain * J[r, c] * J[r, c2]
 
 
 @njit(cache=True)
@@ -220,7 +259,7 @@ def _finish_rows(tree, solver, n_rows):
     """Y = M̃⁻¹ Jᵀ (one solve per row) and the diagonal of A = J M̃⁻¹ Jᵀ."""
     nv = tree.nv
     for r in range(n_rows):
-        cholesky_solve(solver.L, solver.J[r], solver.Y[r], nv)
+        ltdl_solve(tree, solver.M_tilde, solver.J[r], solver.Y[r])
         s = 0.0
         for c in range(nv):
             s += solver.J[r, c] * solver.Y[r, c]
@@ -272,9 +311,10 @@ def substep_kernel(tree, data, solver, scene, k, dt):
         else:
             solver.M_tilde[j, j] += dt * (kd + dt * kp)
         solver.tau[j] += drive
-    cholesky(solver.M_tilde, solver.L, nv)
+    _servo(tree, data, solver, scene, k, dt)
+    ltdl(tree, solver.M_tilde)  # M̃ now holds its own Lᵀ D L factors
     # 3. Unconstrained velocity q̇* = q̇ + dt M̃⁻¹ (τ - C).
-    cholesky_solve(solver.L, solver.tau, solver.dv, nv)
+    ltdl_solve(tree, solver.M_tilde, solver.tau, solver.dv)
     for c in range(nv):
         solver.v_free[c] = v[c] + dt * solver.dv[c]
     # 4. Constraint rows: ground contacts, then joint limits.
@@ -408,21 +448,26 @@ def _blew_up(tree, q, v):
     return False
 
 
+@njit(cache=True)
+def step_copy_kernel(tree, scene, k, dt, n_substeps):
+    """Advance copy k by n_substeps sub-steps, stopping at the first sign of a blow-up."""
+    data = make_data(tree)
+    solver = make_solver(tree)
+    for b in range(tree.n_bodies):
+        scene.body_contact[k, b] = False
+    for _ in range(n_substeps):
+        substep_kernel(tree, data, solver, scene, k, dt)
+        if _blew_up(tree, scene.q[k], scene.v[k]):
+            scene.status[k] = BLEW_UP
+            return
+
+
 @njit(cache=True, parallel=True)
 def step_kernel(tree, scene, dt, n_substeps):
     """Advance every copy by n_substeps sub-steps of dt, in parallel over copies (prange)."""
     for k in prange(scene.q.shape[0]):
-        if scene.status[k] != OK:
-            continue
-        data = make_data(tree)
-        solver = make_solver(tree)
-        for b in range(tree.n_bodies):
-            scene.body_contact[k, b] = False
-        for _ in range(n_substeps):
-            substep_kernel(tree, data, solver, scene, k, dt)
-            if _blew_up(tree, scene.q[k], scene.v[k]):
-                scene.status[k] = BLEW_UP
-                break
+        if scene.status[k] == OK:
+            step_copy_kernel(tree, scene, k, dt, n_substeps)
 
 
 def step(model, scene, dt=None, n_substeps=1):
