@@ -271,7 +271,7 @@ def _run_episode(env, policy, policies_by_skill, renderer, recorder, controls, s
             renderer.scene.set_status(("pushed  " if pushed else "") + ("paused" if controls.paused else ""))
         else:
             renderer.scene.set_status("paused (space)")
-        frame = renderer.draw(info, hud_extra={"skill": controls.skill} if live else None)
+        frame = renderer.draw(info, hud_extra={"skill": controls.skill})
         if recorder is not None:
             recorder.add(frame)
         else:
