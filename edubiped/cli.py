@@ -22,9 +22,9 @@ def bench():
 def _register_all():
     # Imported here, not at the top, so `edubiped --help` stays fast and one broken command
     # module cannot hide the others' help.
-    from edubiped import cli_model, cli_train, cli_play
+    from edubiped import cli_bench, cli_model, cli_play, cli_train
 
-    for module in (cli_model, cli_train, cli_play):
+    for module in (cli_model, cli_bench, cli_train, cli_play):
         module.register(main, bench)
 
 
