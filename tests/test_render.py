@@ -298,3 +298,24 @@ def test_live_viewer_without_a_display_says_how_to_record(monkeypatch):
     with pytest.raises(RenderUnavailable) as error:
         play(lambda render_mode: StickFigureEnv(render_mode), ZeroPolicy())
     assert "\n" not in str(error.value) and "--record" in str(error.value)
+
+
+def test_cli_records_a_demo_without_a_run(gl, tmp_path, monkeypatch):
+    """`edubiped play --headless --record demo.mp4` with no RUN: zero-action policy, BipedEnv's interface."""
+    import types
+
+    from click.testing import CliRunner
+
+    from edubiped.cli import main
+
+    class FakeBipedEnv(StickFigureEnv):
+        def __init__(self, skill="walk", config=None, render_mode=None):
+            super().__init__(render_mode)
+            self.skill = skill
+
+    monkeypatch.setitem(sys.modules, "edubiped.env", types.SimpleNamespace(BipedEnv=FakeBipedEnv))
+    path = tmp_path / "demo.mp4"
+    result = CliRunner().invoke(main, ["play", "--headless", "--record", str(path), "--seconds", "1",
+                                       "--size", "320x240"])
+    assert result.exit_code == 0, result.output
+    assert "wrote" in result.output and path.exists()
