@@ -319,3 +319,13 @@ def test_cli_records_a_demo_without_a_run(gl, tmp_path, monkeypatch):
                                        "--size", "320x240"])
     assert result.exit_code == 0, result.output
     assert "wrote" in result.output and path.exists()
+
+
+def test_missing_pyvista_or_imageio_is_one_line(monkeypatch, tmp_path):
+    monkeypatch.setitem(sys.modules, "pyvista", None)  # makes `import pyvista` fail
+    with pytest.raises(RenderUnavailable, match=r"pip install 'edubiped\[render\]'") as error:
+        headless.require_pyvista()
+    assert "\n" not in str(error.value)
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)
+    with pytest.raises(RenderUnavailable, match="imageio_ffmpeg"):
+        Recorder(tmp_path / "clip.mp4")

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from edubiped.render.headless import RenderUnavailable
+
 VALID_EXTENSIONS = (".mp4", ".gif")
 MACRO_BLOCK = 16  # H.264 encoders want frame sizes divisible by 16
 
@@ -42,8 +44,12 @@ class Recorder:
         self.extension = check_video_path(path)
         try:
             import imageio.v2 as imageio
-        except ImportError:
-            raise ValueError("recording needs imageio: pip install 'edubiped[render]'") from None
+
+            if self.extension == ".mp4":
+                import imageio_ffmpeg  # noqa: F401  (ships the ffmpeg binary imageio's FFMPEG writer runs)
+        except ImportError as error:
+            raise RenderUnavailable(f"recording {self.extension} needs {error.name}: "
+                                    f"pip install 'edubiped[render]'") from None
         self.path = Path(path)
         self.fps = float(fps)
         self.frame_count = 0
