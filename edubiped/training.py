@@ -33,7 +33,10 @@ class RunError(ValueError):
 
 # -- environments --------------------------------------------------------------------------------
 def _make_biped(num_agents, skill, env_config, seed):
-    from edubiped.env import BipedVecEnv
+    try:
+        from edubiped.env import BipedVecEnv
+    except ImportError as error:
+        raise RunError(f"the biped env is not available ({error}); try --set run.env=toy") from None
 
     return BipedVecEnv(num_agents=num_agents, skill=skill, config=env_config, seed=seed)
 
@@ -54,6 +57,8 @@ def make_env(config, seed=None, num_agents=None):
     ``skill`` and ``num_agents`` are passed as arguments, every other ``[env]`` key in ``config=``,
     where the env validates it (a ValueError listing the valid keys becomes a ConfigError here).
     """
+    if config["run"]["device"] == "cuda" and not torch.cuda.is_available():
+        raise config_module.ConfigError("run.device = \"cuda\" but torch sees no CUDA device; use cpu")
     env_table = dict(config["env"])
     skill = env_table.pop("skill")
     agents = env_table.pop("num_agents")
@@ -62,6 +67,8 @@ def make_env(config, seed=None, num_agents=None):
     factory = ENV_FACTORIES[config["run"]["env"]]
     try:
         return factory(agents, skill, env_table, seed)
+    except RunError:
+        raise
     except ValueError as error:
         raise config_module.ConfigError(f"[env]: {error}") from None
 
@@ -121,14 +128,15 @@ def prepare_run_dir(results_dir, run_id, resume=False, force=False):
     if not run_id or run_id in (".", "..") or "/" in run_id or "\\" in run_id:
         raise RunError(f"--run-id {run_id!r} must be a plain folder name (no '/' or '..')")
     run_dir = Path(results_dir) / run_id
-    exists = run_dir.exists() and any(run_dir.iterdir())
+    # A folder counts as a run once training has written its config (the env was built fine).
+    exists = (run_dir / "config.toml").exists() or (run_dir / "metrics.csv").exists()
     if resume:
         if not (run_dir / "checkpoints" / "latest.pt").exists():
             raise RunError(f"cannot resume: {run_dir} has no checkpoints/latest.pt")
         return run_dir
     if exists and not force:
         raise RunError(f"run {str(run_dir)!r} already exists; use --resume to continue it or --force to overwrite it")
-    if exists:
+    if exists or (force and run_dir.exists()):
         shutil.rmtree(run_dir)
     (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
     return run_dir
