@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from edubiped import config as config_module
-from edubiped.checkpoints import (CheckpointError, check_compatible, find_checkpoint, load_checkpoint,
+from edubiped.checkpoints import (check_compatible, find_checkpoint, load_checkpoint,
                                   load_policy, save_checkpoint)
 from edubiped.ppo import PPOTrainer
 

@@ -2,7 +2,6 @@
 import math
 
 import numpy as np
-import pytest
 import torch
 
 from edubiped.checkpoints import load_checkpoint, save_checkpoint
