@@ -186,3 +186,19 @@ def test_bench_train_json():
     data = json.loads(result.output)
     assert data["steps"] == 1024 and data["steps_per_second"] > 0
     assert {"rollout_seconds", "update_seconds"} <= set(data)
+
+
+def test_short_training_on_the_biped(tmp_path):
+    pytest.importorskip("edubiped.env", reason="the biped env has not landed yet")
+    runner = CliRunner()
+    small = ["--set", "ppo.buffer_size=256", "--set", "ppo.batch_size=128", "--set", "ppo.num_layers=2",
+             "--set", "ppo.hidden_units=64", "--set", "run.torch_threads=1", "--num-agents", "4"]
+    result = runner.invoke(main, ["train", "walk", "--run-id", "b", "--results-dir", str(tmp_path),
+                                  "--max-steps", "512", *small], catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    rows = read_metrics(tmp_path / "b")
+    assert [r["env_steps"] for r in rows] == [256, 512]
+    assert any(k.startswith("reward/") for k in rows[0])
+    result = runner.invoke(main, ["evaluate", "b", "--results-dir", str(tmp_path), "--episodes", "1", "--json"])
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.output)["mean_forward_speed"] is not None
