@@ -11,7 +11,7 @@ import physics
 from edubiped.biped import build
 from edubiped.cli import main
 from edubiped.mjcf import rotation_to_quaternion, to_mjcf, write_mjcf
-from physics.spatial import quaternion_to_rotation
+from physics.spatial import quaternion_to_rotation, skew
 
 
 @pytest.fixture(scope="module")
@@ -120,7 +120,10 @@ def test_mujoco_mass_matrix_matches_crba(model, tmp_path):
     data.qpos[:] = q
     mujoco.mj_forward(mj, data)
     M_mj = np.zeros((mj.nv, mj.nv))
-    mujoco.mj_fullM(mj, M_mj, data.qM)
+    if hasattr(data, "qM"):  # MuJoCo 3: mj_fullM(m, dst, qM)
+        mujoco.mj_fullM(mj, M_mj, data.qM)
+    else:  # MuJoCo 4: mj_fullM(m, d, dst)
+        mujoco.mj_fullM(mj, data, M_mj)
     # Our v = T qvel: ω_body = qvel[3:6], v_body = Rᵀ qvel[0:3]; so M_mj = Tᵀ M_ours T.
     R = quaternion_to_rotation(q[3:7])
     T = np.eye(model.nv)
@@ -129,3 +132,11 @@ def test_mujoco_mass_matrix_matches_crba(model, tmp_path):
     T[3:6, 0:3] = R.T
     M_ours = physics.crba(model, q) + np.diag(model.tree.armature)
     assert T.T @ M_ours @ T == pytest.approx(M_mj, abs=1e-9)
+    # Bias forces (gravity, Coriolis): v̇_ours = T q̈vel + Ṫ qvel, so qfrc_bias = Tᵀ (C + M Ṫ qvel).
+    qvel = rng.normal(size=model.nv)
+    data.qvel[:] = qvel
+    mujoco.mj_forward(mj, data)
+    T_dot = np.zeros((model.nv, model.nv))
+    T_dot[3:6, 0:3] = -skew(qvel[3:6]) @ R.T
+    C = physics.rnea(model, q, T @ qvel, np.zeros(model.nv))
+    assert T.T @ (C + physics.crba(model, q) @ T_dot @ qvel) == pytest.approx(data.qfrc_bias, abs=1e-8)
