@@ -50,6 +50,16 @@ JOINTS = {
     "ankle_pitch": ((0, 1, 0), -0.7, 0.8, 500.0, 50.0, 150.0),
     "ankle_roll": ((1, 0, 0), -0.4, 0.4, 300.0, 30.0, 100.0),
 }
+#: The range each action spans (the paper maps a in (-1, 1) to (0, 1), then to a target angle
+#: between limits). Each range lies inside its joint's limits and is centred so that a = 0 is a
+#: ready stance that stands: knee bent 0.6 rad, hip and ankle -0.3 rad each, which keeps the feet
+#: flat and the pelvis above them. (Centring on the joint limits instead gives a deep crouch that
+#: falls within a second.)
+ACTION_RANGES = {
+    "waist_pitch": (-0.4, 0.4), "waist_roll": (-0.3, 0.3),
+    "hip_pitch": (-1.0, 0.4), "hip_roll": (-0.3, 0.3), "hip_yaw": (-0.4, 0.4),
+    "knee": (-0.05, 1.25), "ankle_pitch": (-0.7, 0.1), "ankle_roll": (-0.3, 0.3),
+}
 JOINT_DAMPING = 1.0  # N m s/rad, passive, on every joint
 ARMATURE = 0.02  # kg m², rotor-like inertia on every joint; keeps light chains well conditioned
 
@@ -119,3 +129,14 @@ def build(friction=1.1):
              com=foot_centre)
         builder.add_box(f"foot_{side}", foot_half, position=foot_centre)
     return builder.build()
+
+
+def action_ranges(model):
+    """(low, high) arrays (nu,) of target angles for actions -1 and +1, in actuated order (rad)."""
+    low, high = [], []
+    for name in model.actuated_names:
+        base = name.replace("_left", "").replace("_right", "")
+        lo, hi = ACTION_RANGES[base]
+        low.append(lo)
+        high.append(hi)
+    return np.array(low), np.array(high)

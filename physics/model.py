@@ -89,7 +89,7 @@ class Model:
     nv = property(lambda self: self.tree.nv)
     nu = property(lambda self: self.tree.nu)
     n_shapes = property(lambda self: len(self.tree.shape_type))
-    dt_default = 0.004
+    dt_default = 0.005  # s: stable for the biped under random drive targets up to 8 ms; 5 ms for accuracy
 
     def neutral_configuration(self):
         """q with the root at its build position, unit quaternion and every joint angle at 0."""

@@ -1,0 +1,130 @@
+"""Reward terms of the seed paper (section 5.2.2 and the RobotAgent utilities of section 10.3).
+
+Each term is a small function of batched arrays (one value per agent) and returns its *signed*
+contribution before weighting: bonuses are >= 0, penalties <= 0. A skill's reward is
+
+    r = Σ_term  weight_term · term(state)        (weights >= 0, from the configuration)
+
+The paper's eq. 3:  r = E_v + E_u + E_p + E_t - D_limb - D_a - D_l - D_h  (walk), and an extra
+penalty D_T when an agent is terminated early. ``WALK`` and ``STAND`` below are the weights of the
+paper's two listings; ``info["reward_terms"]`` holds each weighted term, so they sum to the reward.
+
+``RewardState`` gathers what the terms read; every field is an array with one entry per agent.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class RewardState:
+    average_velocity: np.ndarray  # (N, 2) m/s: pelvis x, y velocity averaged over the velocity window
+    target_velocity: np.ndarray  # (N,) m/s along +x
+    pelvis_up: np.ndarray  # (N,) z component of the pelvis' up axis (1 upright, -1 upside down)
+    torso_up: np.ndarray  # (N,) same for the torso
+    pelvis_forward: np.ndarray  # (N,) x component of the pelvis' forward axis (1 facing +x)
+    pelvis_height: np.ndarray  # (N,) m
+    pelvis_lateral: np.ndarray  # (N,) m: pelvis y, the distance off the forward axis
+    feet_contact: np.ndarray  # (N, 2) bool: left, right foot on the ground
+    touchdown_alternates: np.ndarray  # (N,) bool: a foot touched down and it was not the last one to
+    hip_pitch_velocity: np.ndarray  # (N, 2) rad/s: left, right hip pitch rates
+    actions: np.ndarray  # (N, nu) in [-1, 1]
+    time_alive: np.ndarray  # (N,) s since the episode began
+    terminated: np.ndarray  # (N,) bool: ended early this step (fell)
+    height_threshold: float  # m: the pelvis height under which the height penalty starts
+    episode_seconds: float  # s: the time limit, to scale the time-alive bonus
+
+
+def velocity(s):
+    """E_v = -|v̄_x - v̂|: match the target speed (m/s) with the averaged forward velocity."""
+    return -np.abs(s.average_velocity[:, 0] - s.target_velocity)
+
+
+def upright(s):
+    """E_u = ½ (up_pelvis · ẑ + up_torso · ẑ): 1 standing upright, 0 lying flat, -1 upside down."""
+    return 0.5 * (s.pelvis_up + s.torso_up)
+
+
+def forward(s):
+    """Forward bonus = forward_pelvis · x̂: 1 facing the forward axis, -1 facing back."""
+    return s.pelvis_forward
+
+
+def phase_bonus(s):
+    """E_p = 1 on a step where a foot touches down and the other foot was the last to touch down
+    (one foot after the other), else 0."""
+    return s.touchdown_alternates.astype(np.float64)
+
+
+def phase_penalty(s):
+    """-1 while both feet are on the ground (the paper's phase bonus used as a penalty)."""
+    return -(s.feet_contact[:, 0] & s.feet_contact[:, 1]).astype(np.float64)
+
+
+def time_alive(s):
+    """E_t = t / T: a small bonus that grows with the time alive t (s), up to 1 at the time limit T."""
+    return np.minimum(s.time_alive / s.episode_seconds, 1.0)
+
+
+def limb(s):
+    """-D_limb = -min(0.5, 0.1 |q̇_hip,left + q̇_hip,right|): legs should swing in anti-phase
+    (opposite hip pitch rates, rad/s); at most 0.5, as the paper's ``_limbPenalty``."""
+    return -np.minimum(0.5, 0.1 * np.abs(s.hip_pitch_velocity[:, 0] + s.hip_pitch_velocity[:, 1]))
+
+
+def effort(s):
+    """-D_a = -mean(a²) over the actuated joints: discourages high actuation and shaky motion."""
+    return -np.mean(s.actions**2, axis=1)
+
+
+def joints_at_limit(s):
+    """-D_l = -(fraction of actions with |a| > 0.95): joints driven to their range's end."""
+    return -np.mean(np.abs(s.actions) > 0.95, axis=1)
+
+
+def height(s):
+    """-D_h = -max(0, h_threshold - h_pelvis) / h_threshold: the pelvis sinking below a height (m)."""
+    return -np.maximum(0.0, s.height_threshold - s.pelvis_height) / s.height_threshold
+
+
+def deviation(s):
+    """-|y_pelvis|: distance (m) off the forward axis."""
+    return -np.abs(s.pelvis_lateral)
+
+
+def termination(s):
+    """-D_T = -1 on the step an agent is terminated before its episode's end."""
+    return -s.terminated.astype(np.float64)
+
+
+TERMS = {f.__name__: f for f in (velocity, upright, forward, phase_bonus, phase_penalty, time_alive,
+                                 limb, effort, joints_at_limit, height, deviation, termination)}
+
+#: The walk policy's reward (paper listing, section 5.2.2), plus the deviation penalty of 10.3.
+#: The paper gives the terms, not their weights. These keep a standing agent's reward positive
+#: (-1 + 1 + 0.5 = +0.5 per step at v̄ = 0, v̂ = 1), so that falling early never pays: with
+#: E_v <= 0 dominating, a learner finds that ending the episode quickly is the best it can do.
+WALK = {"velocity": 1.0, "upright": 1.0, "forward": 0.5, "phase_bonus": 0.5, "time_alive": 1.0,
+        "limb": 0.2, "effort": 0.05, "joints_at_limit": 0.1, "height": 1.0, "deviation": 0.2,
+        "termination": 1.0}
+#: The stand policy's reward (paper listing, section 5.2.2).
+STAND = {"upright": 1.0, "forward": 0.5, "time_alive": 1.0, "velocity": 1.0, "effort": 0.05,
+         "height": 1.0, "termination": 1.0}
+
+
+def check_weights(weights):
+    """Raise ValueError for an unknown term or a negative weight, listing the valid terms."""
+    for name, weight in weights.items():
+        if name not in TERMS:
+            raise ValueError(f"unknown reward term {name!r}; valid terms: {', '.join(TERMS)}")
+        if not (isinstance(weight, (int, float)) and weight >= 0):
+            raise ValueError(f"reward weight {name!r} must be a number >= 0, got {weight!r}")
+
+
+def compute(weights, state):
+    """(reward (N,), {term: weighted value (N,)}): the weighted sum and its parts."""
+    parts = {name: weight * TERMS[name](state) for name, weight in weights.items()}
+    total = np.zeros(len(state.target_velocity))
+    for value in parts.values():
+        total += value
+    return total, parts
