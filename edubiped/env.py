@@ -65,7 +65,9 @@ def resolve_config(skill, config=None):
     for key in config:
         if key not in COMMON_DEFAULTS:
             raise ValueError(f"unknown env configuration key {key!r}; valid keys: {', '.join(VALID_KEYS)}")
-    resolved = dict(COMMON_DEFAULTS, **SKILL_DEFAULTS[skill], **config)
+    resolved = dict(COMMON_DEFAULTS)
+    resolved.update(SKILL_DEFAULTS[skill])
+    resolved.update(config)
     resolved["skill"] = skill
     resolved["reward"] = dict(resolved["reward"] or SKILL_DEFAULTS[skill]["reward"])
     rewards.check_weights(resolved["reward"])

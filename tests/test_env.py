@@ -1,0 +1,171 @@
+"""The locomotion environment: Gymnasium conformance, determinism, rewards, termination, errors."""
+import pathlib
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import edubiped  # noqa: F401  (registers the ids)
+from edubiped import rewards
+from edubiped.env import OBSERVATION_SIZE, BipedEnv, BipedVecEnv, observation_table
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("env_id", ["EduBiped-Walk-v0", "EduBiped-Stand-v0"])
+def test_check_env(env_id):
+    env = gymnasium.make(env_id)
+    check_env(env.unwrapped, skip_render_check=True)
+    assert env.spec.max_episode_steps == 1000
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (OBSERVATION_SIZE,) and obs.dtype == np.float32
+    for key in ("pelvis_position", "pelvis_velocity", "target_velocity", "fell", "unstable"):
+        assert key in info
+
+
+def test_same_seed_same_trajectory():
+    def run(seed):
+        env = BipedEnv()
+        obs, _ = env.reset(seed=seed)
+        rng = np.random.default_rng(1)
+        out = [obs]
+        for _ in range(30):
+            obs, *_ = env.step(rng.uniform(-1, 1, 14))
+            out.append(obs)
+        return np.array(out)
+
+    assert np.array_equal(run(3), run(3))
+    assert not np.array_equal(run(3), run(4))
+
+
+def test_vector_env_equals_single_envs():
+    n, seed = 3, 10
+    actions = np.random.default_rng(0).uniform(-1, 1, (40, n, 14))
+    vec = BipedVecEnv(n)
+    obs_vec, _ = vec.reset(seed=seed)
+    vec_obs, vec_rewards = [obs_vec], []
+    for a in actions:
+        obs, r, *_ = vec.step(a)
+        vec_obs.append(obs)
+        vec_rewards.append(r)
+    for i in range(n):
+        single = BipedEnv()
+        obs, _ = single.reset(seed=seed + i)
+        assert np.array_equal(obs, vec_obs[0][i])
+        for t, a in enumerate(actions):
+            obs, r, terminated, truncated, _ = single.step(a[i])
+            if terminated or truncated:
+                break  # the vector env has auto-reset this agent; stop comparing
+            assert np.array_equal(obs, vec_obs[t + 1][i])
+            assert r == vec_rewards[t][i]
+
+
+def test_zero_action_stands_and_truncates_at_the_time_limit():
+    env = BipedEnv(config={"episode_steps": 50})
+    env.reset(seed=0)
+    for t in range(50):
+        _, _, terminated, truncated, info = env.step(np.zeros(14))
+        assert not terminated
+    assert truncated and not info["fell"]
+
+
+def _state(n=2, **fields):
+    base = dict(average_velocity=np.zeros((n, 2)), target_velocity=np.ones(n), pelvis_up=np.ones(n),
+                torso_up=np.ones(n), pelvis_forward=np.ones(n), pelvis_height=np.full(n, 0.95),
+                pelvis_lateral=np.zeros(n), feet_contact=np.ones((n, 2), bool),
+                touchdown_alternates=np.zeros(n, bool), hip_pitch_velocity=np.zeros((n, 2)),
+                actions=np.zeros((n, 14)), time_alive=np.zeros(n), terminated=np.zeros(n, bool),
+                height_threshold=0.8, episode_seconds=30.0)
+    base.update(fields)
+    return rewards.RewardState(**base)
+
+
+def test_reward_terms_on_hand_built_states():
+    # upright is highest upright and lowest lying down
+    up = rewards.upright(_state(pelvis_up=np.array([1.0, 0.0]), torso_up=np.array([1.0, 0.0])))
+    assert up[0] == 1.0 and up[1] == 0.0
+    # effort grows with the actions
+    effort = rewards.effort(_state(actions=np.stack([np.full(14, 0.1), np.full(14, 0.9)])))
+    assert effort[1] < effort[0] <= 0.0
+    # velocity matching is best at the target
+    v = rewards.velocity(_state(average_velocity=np.array([[1.0, 0.0], [0.2, 0.0]])))
+    assert v[0] == 0.0 and v[1] == pytest.approx(-0.8)
+    # the phase terms reward alternation and penalise double support
+    assert list(rewards.phase_bonus(_state(touchdown_alternates=np.array([True, False])))) == [1.0, 0.0]
+    assert list(rewards.phase_penalty(_state(feet_contact=np.array([[True, True], [True, False]])))) == [-1.0, 0.0]
+    # legs swinging in phase are penalised, in anti-phase not
+    limb = rewards.limb(_state(hip_pitch_velocity=np.array([[2.0, -2.0], [2.0, 2.0]])))
+    assert limb[0] == 0.0 and limb[1] < 0.0
+    assert list(rewards.height(_state(pelvis_height=np.array([0.9, 0.4])))) == [0.0, -0.5]
+    assert list(rewards.termination(_state(terminated=np.array([False, True])))) == [0.0, -1.0]
+    assert rewards.joints_at_limit(_state(actions=np.stack([np.zeros(14), np.ones(14)])))[1] == -1.0
+
+
+def test_reward_terms_in_info_sum_to_the_reward():
+    env = BipedEnv()
+    env.reset(seed=0)
+    _, reward, _, _, info = env.step(np.zeros(14))
+    assert set(info["reward_terms"]) == set(rewards.WALK)
+    assert sum(info["reward_terms"].values()) == pytest.approx(reward, abs=1e-5)
+
+
+def test_each_termination_rule():
+    # torso tilt: pull the torso forward hard
+    env = BipedEnv(config={"termination_angle": 10.0, "terminate_on_contact": False, "termination_height": 0.0})
+    env.reset(seed=0)
+    action = np.zeros(14)
+    action[0] = 1.0  # waist pitch forward
+    assert any(env.step(action)[2] for _ in range(60))
+    # height: collapse the knees
+    env = BipedEnv(config={"termination_angle": 180.0, "terminate_on_contact": False, "termination_height": 0.9})
+    env.reset(seed=0)
+    action = np.zeros(14)
+    action[5] = action[11] = 1.0  # knees bend fully
+    assert any(env.step(action)[2] for _ in range(60))
+    # contact: fall over; with contact termination only, the episode ends when a non-foot body lands
+    env = BipedEnv(config={"termination_angle": 180.0, "termination_height": 0.0})
+    env.reset(seed=0)
+    env.push((600.0, 0.0, 0.0), 0.3)
+    ended = False
+    for _ in range(150):
+        _, _, terminated, _, info = env.step(np.zeros(14))
+        if terminated:
+            ended = True
+            assert info["fell"]
+            break
+    assert ended
+
+
+def test_observation_table_matches_the_docs():
+    doc = (ROOT / "docs" / "environment.md").read_text()
+    assert observation_table() in doc
+    last_row = observation_table().splitlines()[-1]
+    assert last_row.split("|")[1].strip().endswith(str(OBSERVATION_SIZE - 1))
+
+
+def test_bad_actions_and_configs():
+    env = BipedEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="NaN or inf"):
+        env.step(np.full(14, np.nan))
+    with pytest.raises(ValueError, match=r"shape \(14,\)"):
+        env.step(np.zeros(3))
+    with pytest.raises(ValueError, match="unknown reward term 'speed'; valid terms: velocity"):
+        BipedEnv(config={"reward": {"speed": 1.0}})
+    with pytest.raises(ValueError, match="unknown skill 'run'; valid skills: walk, stand"):
+        BipedEnv(skill="run")
+    with pytest.raises(ValueError, match="unknown env configuration key 'gravity'; valid keys:"):
+        BipedEnv(config={"gravity": 3})
+    with pytest.raises(ValueError, match="'decision_period' must be >= 1"):
+        BipedEnv(config={"decision_period": 0})
+
+
+def test_target_velocity_range_and_pushes():
+    vec = BipedVecEnv(4, config={"target_velocity": [0.5, 1.5], "push_force": 200.0, "push_interval": 0.1})
+    obs, info = vec.reset(seed=0)
+    targets = info["target_velocity"]
+    assert np.all((targets >= 0.5) & (targets <= 1.5)) and len(set(targets)) == 4
+    for _ in range(10):
+        vec.step(np.zeros((4, 14)))
+    assert np.any(vec.scene.external_force != 0.0)
