@@ -19,9 +19,10 @@ Proportions (about 1.75 m, 60.4 kg; no arms, head mass in the torso):
 | shin_*     | capsule r 0.05, length 0.42 m  | 3.5     | knee pitch            |
 | foot_*     | box 0.22 x 0.10 x 0.06 m       | 1.2     | ankle pitch, roll     |
 
-Inertias are those of solid cylinders and boxes of these sizes. Drive gains follow DeepMimic's PD
-gains for a humanoid of this size, raised at the ankles so the pair holds the body upright
-(2 kp_ankle > m g h_com ≈ 560 N m/rad).
+Inertias are those of solid cylinders and boxes of these sizes. Drive gains are twice DeepMimic's PD
+gains for a humanoid of this size (hip and knee 600/60 there), with ankles near the knees: at
+DeepMimic's gains the ready stance of a = 0 slowly sits down backwards and falls after 3 s; at 1.5x
+it stands for a whole 30 s episode, and 2x leaves a margin (measured with ``BipedEnv``, zero actions).
 """
 import numpy as np
 
@@ -41,14 +42,14 @@ FOOT_NAMES = ("foot_left", "foot_right")
 #: Per joint: (axis, lower, upper, stiffness kp N m/rad, damping kd N m s/rad, max torque N m).
 #: Roll limits are written for the left side; the right side mirrors them.
 JOINTS = {
-    "waist_pitch": ((0, 1, 0), -0.4, 0.9, 800.0, 80.0, 250.0),
-    "waist_roll": ((1, 0, 0), -0.4, 0.4, 800.0, 80.0, 250.0),
-    "hip_pitch": ((0, 1, 0), -1.8, 0.5, 600.0, 60.0, 250.0),
-    "hip_roll": ((1, 0, 0), -0.3, 0.6, 600.0, 60.0, 250.0),
-    "hip_yaw": ((0, 0, 1), -0.5, 0.5, 300.0, 30.0, 120.0),
-    "knee": ((0, 1, 0), -0.05, 2.3, 600.0, 60.0, 250.0),
-    "ankle_pitch": ((0, 1, 0), -0.7, 0.8, 500.0, 50.0, 150.0),
-    "ankle_roll": ((1, 0, 0), -0.4, 0.4, 300.0, 30.0, 100.0),
+    "waist_pitch": ((0, 1, 0), -0.4, 0.9, 1600.0, 160.0, 250.0),
+    "waist_roll": ((1, 0, 0), -0.4, 0.4, 1600.0, 160.0, 250.0),
+    "hip_pitch": ((0, 1, 0), -1.8, 0.5, 1200.0, 120.0, 250.0),
+    "hip_roll": ((1, 0, 0), -0.3, 0.6, 1200.0, 120.0, 250.0),
+    "hip_yaw": ((0, 0, 1), -0.5, 0.5, 600.0, 60.0, 120.0),
+    "knee": ((0, 1, 0), -0.05, 2.3, 1200.0, 120.0, 250.0),
+    "ankle_pitch": ((0, 1, 0), -0.7, 0.8, 1000.0, 100.0, 150.0),
+    "ankle_roll": ((1, 0, 0), -0.4, 0.4, 600.0, 60.0, 100.0),
 }
 #: The range each action spans (the paper maps a in (-1, 1) to (0, 1), then to a target angle
 #: between limits). Each range lies inside its joint's limits and is centred so that a = 0 is a

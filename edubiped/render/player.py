@@ -105,6 +105,17 @@ def model_shape_arrays(model):
     return source.shape_type, source.shape_size, source.shape_body, getattr(model, "body_names", None)
 
 
+def target_velocity_vector(value):
+    """The target velocity as a world vector: a speed (m/s, along +x) or an (x, y[, z]) vector."""
+    value = np.atleast_1d(np.asarray(value, dtype=float))
+    vector = np.zeros(3)
+    if value.size == 1:
+        vector[0] = value[0]
+    else:
+        vector[:min(3, value.size)] = value[:3]
+    return vector
+
+
 def hud_from_info(info, skill=None, lesson=None):
     """The HUD dict for one step: skill, target and actual forward speed, lesson, time."""
     hud = {}
@@ -112,7 +123,7 @@ def hud_from_info(info, skill=None, lesson=None):
     if skill is not None:
         hud["skill"] = skill
     if "target_velocity" in info:
-        hud["target_speed"] = float(np.linalg.norm(np.asarray(info["target_velocity"])[:2]))
+        hud["target_speed"] = float(np.linalg.norm(target_velocity_vector(info["target_velocity"])[:2]))
     if "pelvis_velocity" in info:
         hud["speed"] = float(np.linalg.norm(np.asarray(info["pelvis_velocity"])[:2]))
     lesson = info.get("lesson", lesson)
@@ -159,7 +170,8 @@ class EnvRenderer:
             contact_forces=info.get("contact_forces") if overlays["contacts"] else None,
             assist_points=info.get("assist_points") if overlays["assist"] else None,
             assist_forces=info.get("assist_forces") if overlays["assist"] else None,
-            target_velocity=info.get("target_velocity") if overlays["target"] else None,
+            target_velocity=target_velocity_vector(info["target_velocity"])
+            if overlays["target"] and "target_velocity" in info else None,
         )
 
     def draw(self, info=None, hud_extra=None):
