@@ -282,13 +282,26 @@ class BipedVecEnv:
         q[2] -= distance.min() - 1e-4  # lowest sole corner 0.1 mm above the ground
         return q
 
-    def get_state(self):
-        """The agents' random-number states, for exact resumption of a training run."""
-        return [rng.bit_generator.state for rng in self._rngs]
+    _STATE_ARRAYS = ("_history", "_steps", "_return", "_target", "_last_touchdown", "_feet_before",
+                     "_push_left", "_next_push", "_obs", "_pose")
 
-    def set_state(self, states):
-        for rng, state in zip(self._rngs, states):
-            rng.bit_generator.state = state
+    def get_state(self):
+        """Everything needed to continue bit for bit: the physics scene, the episode bookkeeping
+        and the agents' random-number states (plain arrays and dicts, for a checkpoint)."""
+        return {
+            "scene": {name: getattr(self.scene, name).copy() for name in self.scene._fields},
+            "env": {name: getattr(self, name).copy() for name in self._STATE_ARRAYS},
+            "rng": [rng.bit_generator.state for rng in self._rngs],
+        }
+
+    def set_state(self, state):
+        """Restore what ``get_state`` returned (from a run with the same number of agents)."""
+        for name, value in state["scene"].items():
+            getattr(self.scene, name)[...] = value
+        for name, value in state["env"].items():
+            getattr(self, name)[...] = value
+        for rng, rng_state in zip(self._rngs, state["rng"]):
+            rng.bit_generator.state = rng_state
 
     def _reset_agent(self, k):
         rng = self._rngs[k]

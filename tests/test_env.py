@@ -169,3 +169,18 @@ def test_target_velocity_range_and_pushes():
     for _ in range(10):
         vec.step(np.zeros((4, 14)))
     assert np.any(vec.scene.external_force != 0.0)
+
+
+def test_get_state_set_state_continues_bit_for_bit():
+    actions = np.random.default_rng(2).uniform(-1, 1, (30, 2, 14))
+    env = BipedVecEnv(2)
+    env.reset(seed=5)
+    for a in actions[:10]:
+        env.step(a)
+    state = env.get_state()
+    expected = [env.step(a)[0] for a in actions[10:]]
+    other = BipedVecEnv(2)
+    other.reset(seed=99)
+    other.set_state(state)
+    for a, obs in zip(actions[10:], expected):
+        assert np.array_equal(other.step(a)[0], obs)
