@@ -1,4 +1,4 @@
-"""The 7-link, 14-DoF biped of the seed paper, as a ``physics.Model``.
+"""The seed paper's 14-DoF biped (the pelvis as floating root and 7 links), as a ``physics.Model``.
 
 Frames: x forward, y left, z up (metres, kilograms, radians). Pelvis is the floating root; the
 torso hangs from it by a 2-DoF waist, each thigh by a 3-DoF hip, each shin by a 1-DoF knee and each
@@ -7,20 +7,22 @@ foot by a 2-DoF ankle: 14 actuated degrees of freedom, nv = 6 + 14 = 20, nq = 21
 Sign conventions of the joint angles (all 0 in the neutral, upright pose):
   *_pitch about y: waist > 0 leans the torso forward; hip < 0 swings the thigh forward (flexion);
                    knee > 0 bends the knee; ankle > 0 points the toes down.
-  *_roll about x:  > 0 tilts the child toward +y (left).  hip_*_yaw about z: > 0 turns toes left.
+  *_roll about x:  > 0 by the right-hand rule: a leg or foot (hanging down) swings toward +y
+                   (left), the torso (standing up) leans toward -y (right).
+  hip_*_yaw about z: > 0 turns the toes left.
 
-Proportions (about 1.75 m, 60.4 kg; no arms, head mass in the torso):
+Proportions (1.80 m from sole to the top of the torso capsule, 60.4 kg; no arms, head mass in the torso):
 
 | body       | shape                          | mass kg | parent joint          |
 |------------|--------------------------------|---------|-----------------------|
 | pelvis     | box 0.20 x 0.30 x 0.16 m       | 12.0    | free (root)           |
-| torso      | capsule r 0.13, length 0.71 m  | 25.0    | waist pitch, roll     |
+| torso      | capsule r 0.12, length 0.62 m  | 25.0    | waist pitch, roll     |
 | thigh_*    | capsule r 0.07, length 0.42 m  | 7.0     | hip pitch, roll, yaw  |
 | shin_*     | capsule r 0.05, length 0.42 m  | 3.5     | knee pitch            |
 | foot_*     | box 0.22 x 0.10 x 0.06 m       | 1.2     | ankle pitch, roll     |
 
 Inertias are those of solid cylinders and boxes of these sizes. Drive gains are twice DeepMimic's PD
-gains for a humanoid of this size (hip and knee 600/60 there), with ankles near the knees: at
+gains for a humanoid of this size (hip and knee 500/50 there), with ankles near the knees: at
 DeepMimic's gains the ready stance of a = 0 slowly sits down backwards and falls after 3 s; at 1.5x
 it stands for a whole 30 s episode, and 2x leaves a margin (measured with ``BipedEnv``, zero actions).
 """
@@ -105,7 +107,7 @@ def build(friction=1.1):
                      position=(0.0, 0.0, PELVIS_HEIGHT + 0.001))
     builder.add_box("pelvis", pelvis_half)
 
-    torso_radius, torso_half_length = 0.13, 0.225
+    torso_radius, torso_half_length = 0.12, 0.19
     torso_centre = (0.0, 0.0, 0.10 + torso_half_length + torso_radius)
     _add(builder, "torso", "pelvis", [_joint("", "waist_pitch"), _joint("", "waist_roll")],
          position=(0.0, 0.0, pelvis_half[2]), mass=25.0,

@@ -3,7 +3,8 @@
 Each algorithm is one short function in the style of Featherstone's spatial_v2, with the book's
 names: ``Xup`` (parent-to-body Plücker transforms), ``S`` (motion subspace), ``vJ`` (joint
 velocity), ``c`` (velocity-product acceleration), ``IA``/``pA`` (articulated inertia and bias force),
-``U, d, u`` (ABA's intermediate terms; ``D`` here, since root joints have 6 DoF). Gravity enters as a
+``U, d, u`` (ABA's intermediate terms; ``D`` is the book's ``d`` as a matrix, since a root joint has
+6 DoF, and ``D_inv`` holds its inverse). Gravity enters as a
 fictitious acceleration of the world, ``a_0 = -a_g``, so no body needs a gravity force.
 
 The ``*_kernel`` functions are jitted and write into a ``Data`` workspace; ``rnea``, ``crba`` and
@@ -26,7 +27,7 @@ Data = namedtuple(
     "Data",
     [
         "Xup", "S", "R_world", "p_world", "v", "c", "a", "f", "IA", "pA", "U", "D_inv", "u",
-        "Ic", "M", "C", "qdd", "S_world", "f_ext",
+        "Ic", "M", "S_world", "f_ext",
     ],
 )
 
@@ -39,14 +40,14 @@ def make_data(tree):
         np.zeros((nb, 6, 6)), np.zeros((nb, 6, 6)), np.zeros((nb, 3, 3)), np.zeros((nb, 3)),
         np.zeros((nb, 6)), np.zeros((nb, 6)), np.zeros((nb, 6)), np.zeros((nb, 6)),
         np.zeros((nb, 6, 6)), np.zeros((nb, 6)), np.zeros((nb, 6, 6)), np.zeros((nb, 6, 6)),
-        np.zeros((nb, 6)), np.zeros((nb, 6, 6)), np.zeros((nv, nv)), np.zeros(nv), np.zeros(nv),
-        np.zeros((nv, 6)), np.zeros((nb, 6)),
+        np.zeros((nb, 6)), np.zeros((nb, 6, 6)), np.zeros((nv, nv)), np.zeros((nv, 6)),
+        np.zeros((nb, 6)),
     )
 
 
 @njit(cache=True)
 def forward_kinematics_kernel(tree, data, q, qd):
-    """Joint transforms, body poses and velocities (Featherstone Table 4.?/spatial_v2 ``jcalc``).
+    """Joint transforms, body poses and velocities (Featherstone §4.4 and spatial_v2's ``jcalc``).
 
     For each body i with parent λ(i):
         Xup_i = XJ(q_i) Xtree_i,   v_i = Xup_i v_λ(i) + S_i q̇_i,   c_i = v_i × vJ_i

@@ -112,15 +112,6 @@ class Model:
     def total_mass(self):
         return float(np.sum(self.tree.mass))
 
-    def check_state(self, q=None, v=None, name_q="q", name_v="v"):
-        """Raise ValueError if q or v has the wrong length or is not finite."""
-        for value, size, name in ((q, self.nq, name_q), (v, self.nv, name_v)):
-            if value is None:
-                continue
-            value = np.asarray(value)
-            if value.shape != (size,):
-                raise ValueError(f"{name} must have shape ({size},) for this model, got {value.shape}")
-
 
 def _validate(body_names, dof_names, t):
     nb = t.n_bodies
@@ -227,10 +218,12 @@ class ModelBuilder:
         n = len(axes)
 
         def per_axis(value, label):
-            values = np.broadcast_to(np.array(value, dtype=float), (n,)).copy() if value is not None else None
-            if values is not None and values.shape != (n,):
-                raise ModelError(f"body {name!r}: {label} needs one value per axis")
-            return values
+            if value is None:
+                return None
+            try:
+                return np.broadcast_to(np.array(value, dtype=float), (n,)).copy()
+            except ValueError:
+                raise ModelError(f"body {name!r}: {label} needs one number, or one per axis ({n})") from None
 
         lower_v, upper_v = per_axis(lower, "lower"), per_axis(upper, "upper")
         settings = {k: per_axis(v, k) for k, v in dict(damping=damping, armature=armature,

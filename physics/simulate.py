@@ -12,7 +12,9 @@ One sub-step of length dt (semi-implicit, velocity-level; Stewart-Trinkle / Anit
 4. Constraints as velocity-level rows J q̇⁺ >= b_row, solved for impulses λ by projected Gauss-Seidel
    (PGS, as in game engines): ground contact (normal λ_n >= 0, friction in the Coulomb disc
    |λ_t| <= μ λ_n) and joint limits (one row, one side). q̇⁺ = q̇* + M̃⁻¹ Jᵀ λ.
-5. Positions from the new velocities (semi-implicit Euler; the root's quaternion by the exponential map).
+5. Positions from the new velocities (semi-implicit Euler, first order: the root's position moves
+   along its new body-frame velocity rotated by the orientation at the start of the step, its
+   quaternion by the exponential map).
 
 A copy whose state becomes NaN or inf, or faster than ``max_speed``, is flagged in ``scene.status``
 and not stepped further, so a caller can reset it instead of learning from it.
@@ -366,7 +368,7 @@ def substep_kernel(tree, data, solver, scene, k, dt):
         v[c] = solver.v_free[c]
     for r in range(n_rows):
         if r < n_contact_rows:
-            solver.impulse[r] = scene.contact_impulse[k, solver.row_slot[r], (r - 0) % 3]
+            solver.impulse[r] = scene.contact_impulse[k, solver.row_slot[r], r % 3]  # contact rows come in threes
         else:
             solver.impulse[r] = scene.limit_impulse[k, solver.row_slot[r], solver.row_kind[r] - ROW_LOWER]
         _apply_impulse(solver, r, solver.impulse[r], v, nv)
