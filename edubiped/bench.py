@@ -1,0 +1,182 @@
+"""Benchmarks of the physics and the environment (``edubiped bench physics|env``).
+
+Speed targets live here, not in timed tests. Every figure is a best-of-repeats wall time on this
+machine; run on a quiet machine (no training beside it) and say which machine gave the numbers.
+"""
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+import physics
+from edubiped import biped
+
+_COMPILE_SNIPPET = (
+    "import time; t = time.perf_counter(); import physics; from edubiped.biped import build; "
+    "m = build(); s = physics.make_scene(m, 2); physics.step(m, s, 0.005, 2); "
+    "import edubiped.env as e; v = e.BipedVecEnv(2); v.reset(seed=0); v.step(__import__('numpy').zeros((2, 14))); "
+    "print(time.perf_counter() - t)"
+)
+
+
+def _compile_seconds(cache_dir):
+    """Wall time from import to the first env step in a fresh process, with this numba cache."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
+    out = subprocess.run([sys.executable, "-c", _COMPILE_SNIPPET], env=env, capture_output=True,
+                         text=True, timeout=600, check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def jit_times():
+    """(cold, warm) seconds: first run compiling into an empty on-disk cache, then from that cache."""
+    with tempfile.TemporaryDirectory() as cache_dir:
+        cold = _compile_seconds(cache_dir)
+        warm = _compile_seconds(cache_dir)
+    return cold, warm
+
+
+def _random_targets(model, rng, n):
+    low, high = biped.action_ranges(model)
+    middle = 0.5 * (low + high)
+    return middle + rng.uniform(-0.3, 0.3, size=(n, model.nu)) * (high - low) * 0.5
+
+
+def time_physics(model, n_copies, seconds=1.0, substeps=6, repeats=3):
+    """Aggregate physics steps per second for n_copies standing bipeds under random drive targets
+    (a new target every ``substeps`` steps, as the env does), contact active."""
+    rng = np.random.default_rng(0)
+    best = 0.0
+    for _ in range(repeats):
+        scene = physics.make_scene(model, n_copies)
+        env = _stance(model)
+        scene.q[:] = env
+        physics.step(model, scene, None, substeps)
+        calls = 0
+        start = time.perf_counter()
+        while time.perf_counter() - start < seconds:
+            scene.drive_target[:] = _random_targets(model, rng, n_copies)
+            physics.step(model, scene, None, substeps)
+            calls += 1
+            fallen = (scene.q[:, 2] < 0.6) | (scene.status != physics.OK)
+            for k in np.nonzero(fallen)[0]:
+                physics.reset_copy(scene, k, env)
+        elapsed = time.perf_counter() - start
+        best = max(best, calls * substeps * n_copies / elapsed)
+    return best
+
+
+def _stance(model):
+    from edubiped.env import BipedVecEnv
+
+    return BipedVecEnv(1)._stand_q
+
+
+def time_aba(model, calls=20000, repeats=5):
+    """Microseconds per ABA call on the biped (a jitted loop, so no Python overhead is counted)."""
+    from numba import njit
+
+    from physics.dynamics import aba_kernel, forward_kinematics_kernel, make_data
+
+    @njit
+    def loop(tree, q, qd, tau, n):
+        data = make_data(tree)
+        qdd = np.zeros(tree.nv)
+        for _ in range(n):
+            forward_kinematics_kernel(tree, data, q, qd)
+            aba_kernel(tree, data, tau, qdd)
+        return qdd
+
+    rng = np.random.default_rng(0)
+    q = _stance(model)
+    qd = rng.normal(size=model.nv)
+    tau = rng.normal(size=model.nv)
+    loop(model.tree, q, qd, tau, 10)
+    best = np.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        loop(model.tree, q, qd, tau, calls)
+        best = min(best, (time.perf_counter() - start) / calls * 1e6)
+    return best
+
+
+def bench_physics(copies=(1, 8, 64), with_jit=True):
+    """The ``edubiped bench physics`` figures as a dict (see docs/performance.md)."""
+    import numba
+
+    model = biped.build()
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    single = time_physics(model, 1)
+    aba_us = time_aba(model)
+    numba.set_num_threads(threads)
+    result = {
+        "us_per_step": 1e6 / single,
+        "dt": model.dt_default,
+        "realtime_factor": single * model.dt_default,
+        "aba_us": aba_us,
+        "steps_per_second": {str(n): time_physics(model, n) for n in copies},
+        "threads": threads,
+    }
+    if with_jit:
+        result["jit_cold_s"], result["jit_warm_s"] = jit_times()
+    return result
+
+
+def bench_env(agent_counts=(8, 64), seconds=2.0, repeats=3):
+    """Env steps per second of BipedVecEnv under random actions, and the share the env adds to
+    the raw physics of the same decisions."""
+    from edubiped.env import BipedVecEnv
+
+    results = {}
+    for n in agent_counts:
+        env = BipedVecEnv(n)
+        env.reset(seed=0)
+        rng = np.random.default_rng(0)
+        physics_rate = time_physics(env.model, n, seconds=seconds, substeps=env.config["decision_period"],
+                                    repeats=repeats) / env.config["decision_period"]
+        best = 0.0
+        for _ in range(repeats):
+            steps = 0
+            start = time.perf_counter()
+            while time.perf_counter() - start < seconds:
+                env.step(rng.uniform(-1, 1, (n, env.model.nu)))
+                steps += n
+            best = max(best, steps / (time.perf_counter() - start))
+        results[str(n)] = {"env_steps_per_second": best, "physics_only_steps_per_second": physics_rate,
+                           "overhead": physics_rate / best - 1.0}
+    return results
+
+
+def format_table(rows):
+    width = max(len(name) for name, _ in rows)
+    return "\n".join(f"{name:<{width}}  {value}" for name, value in rows)
+
+
+def physics_table(result):
+    rows = [("us_per_step (1 biped, 1 thread)", f"{result['us_per_step']:.1f} µs"),
+            ("dt", f"{result['dt'] * 1000:.1f} ms"),
+            ("realtime_factor (1 thread)", f"{result['realtime_factor']:.0f}x"),
+            ("aba (biped, nv = 20)", f"{result['aba_us']:.2f} µs")]
+    for n, rate in result["steps_per_second"].items():
+        rows.append((f"steps_per_second, {n} copies ({result['threads']} threads)", f"{rate:,.0f}"))
+    if "jit_cold_s" in result:
+        rows.append(("jit_cold_s (empty cache)", f"{result['jit_cold_s']:.1f} s"))
+        rows.append(("jit_warm_s (on-disk cache)", f"{result['jit_warm_s']:.1f} s"))
+    return format_table(rows)
+
+
+def env_table(result):
+    rows = []
+    for n, r in result.items():
+        rows.append((f"{n} agents: env steps/s", f"{r['env_steps_per_second']:,.0f}"))
+        rows.append((f"{n} agents: physics alone, decisions/s", f"{r['physics_only_steps_per_second']:,.0f}"))
+        rows.append((f"{n} agents: env overhead over physics", f"{100 * r['overhead']:.0f}%"))
+    return format_table(rows)
+
+
+def dumps(result):
+    return json.dumps(result, indent=2)
