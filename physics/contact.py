@@ -21,17 +21,19 @@ def ground_contacts_kernel(tree, data, point, distance, active):
     Needs ``forward_kinematics_kernel`` first.
     """
     corner = np.empty(3)
+    centre = np.empty(3)
+    R_shape = np.empty((3, 3))
     for s in range(tree.shape_type.shape[0]):
         b = tree.shape_body[s]
         R = data.R_world[b]
         first = tree.shape_slot[s]
         size = tree.shape_size[s]
         # Shape centre and axes in world coordinates.
-        centre = data.p_world[b].copy()
-        R_shape = np.zeros((3, 3))
         for r in range(3):
+            centre[r] = data.p_world[b, r]
             for k in range(3):
                 centre[r] += R[r, k] * tree.shape_position[s, k]
+                R_shape[r, k] = 0.0
                 for m in range(3):
                     R_shape[r, k] += R[r, m] * tree.shape_rotation[s, m, k]
         kind = tree.shape_type[s]

@@ -18,7 +18,7 @@ from numba import njit
 from physics.model import FREE
 from physics.spatial import (
     congruence_add, cross_force, cross_motion, mat6_vec, mat6T_vec, plucker,
-    quaternion_to_rotation, rotation_about_axis,
+    quaternion_to_rotation_into, rotation_about_axis_into,
 )
 
 #: Workspace and results of the algorithms for one copy of a model (Pinocchio's ``Data``).
@@ -26,7 +26,7 @@ from physics.spatial import (
 Data = namedtuple(
     "Data",
     [
-        "Xup", "S", "R_world", "p_world", "v", "c", "a", "f", "IA", "pA", "U", "D_inv", "u",
+        "Xup", "R_world", "p_world", "v", "c", "a", "f", "IA", "pA", "U", "D_inv", "u",
         "Ic", "M", "S_world", "f_ext",
     ],
 )
@@ -37,7 +37,7 @@ def make_data(tree):
     """Allocate a ``Data`` workspace for ``tree`` (all arrays zero)."""
     nb, nv = tree.n_bodies, tree.nv
     return Data(
-        np.zeros((nb, 6, 6)), np.zeros((nb, 6, 6)), np.zeros((nb, 3, 3)), np.zeros((nb, 3)),
+        np.zeros((nb, 6, 6)), np.zeros((nb, 3, 3)), np.zeros((nb, 3)),
         np.zeros((nb, 6)), np.zeros((nb, 6)), np.zeros((nb, 6)), np.zeros((nb, 6)),
         np.zeros((nb, 6, 6)), np.zeros((nb, 6)), np.zeros((nb, 6, 6)), np.zeros((nb, 6, 6)),
         np.zeros((nb, 6)), np.zeros((nb, 6, 6)), np.zeros((nv, nv)), np.zeros((nv, 6)),
@@ -56,6 +56,7 @@ def forward_kinematics_kernel(tree, data, q, qd):
     origin, which the contact Jacobians are made of.
     """
     E_joint = np.empty((3, 3))
+    R = np.empty((3, 3))
     r_joint = np.zeros(3)
     E_up = np.empty((3, 3))
     r_up = np.empty(3)
@@ -63,25 +64,18 @@ def forward_kinematics_kernel(tree, data, q, qd):
     tmp = np.empty(6)
     for i in range(tree.n_bodies):
         qi, vi, nd = tree.q_index[i], tree.v_index[i], tree.n_dof[i]
-        S = data.S[i]
-        for r in range(6):
-            for k in range(6):
-                S[r, k] = 0.0
+        S = tree.S[i]  # constant in body coordinates for both joint types
         if tree.joint_type[i] == FREE:
-            R = quaternion_to_rotation(q[qi + 3:qi + 7])
+            quaternion_to_rotation_into(q[qi + 3:qi + 7], R)
             for r in range(3):
                 r_joint[r] = q[qi + r]
-                for k in range(3):
-                    E_joint[r, k] = R[k, r]
-            for r in range(6):
-                S[r, r] = 1.0
         else:
-            R = rotation_about_axis(tree.joint_axis[i], q[qi])
+            rotation_about_axis_into(tree.joint_axis[i], q[qi], R)
             for r in range(3):
                 r_joint[r] = 0.0
-                for k in range(3):
-                    E_joint[r, k] = R[k, r]
-                S[r, 0] = tree.joint_axis[i, r]
+        for r in range(3):
+            for k in range(3):
+                E_joint[r, k] = R[k, r]
         # Xup = XJ Xtree, composed as (E, r) pairs: E = E_J E_T, r = r_T + E_T^T r_J.
         for r in range(3):
             for k in range(3):
@@ -163,7 +157,7 @@ def rnea_kernel(tree, data, qdd, tau):
         for r in range(6):
             s = tmp[r] + data.c[i, r]
             for k in range(nd):
-                s += data.S[i, r, k] * qdd[vi + k]
+                s += tree.S[i, r, k] * qdd[vi + k]
             data.a[i, r] = s
         mat6_vec(tree.inertia[i], data.a[i], data.f[i])
         mat6_vec(tree.inertia[i], data.v[i], Iv)
@@ -175,7 +169,7 @@ def rnea_kernel(tree, data, qdd, tau):
         for k in range(nd):
             s = 0.0
             for r in range(6):
-                s += data.S[i, r, k] * data.f[i, r]
+                s += tree.S[i, r, k] * data.f[i, r]
             tau[vi + k] = s
         if p >= 0:
             mat6T_vec(data.Xup[i], data.f[i], tmp)
@@ -197,8 +191,9 @@ def crba_kernel(tree, data):
         for r in range(6):
             for k in range(6):
                 data.Ic[i, r, k] = tree.inertia[i, r, k]
+    work = np.empty((4, 3, 3))
     for i in range(tree.n_bodies - 1, 0, -1):
-        congruence_add(data.Xup[i], data.Ic[i], data.Ic[tree.parent[i]])
+        congruence_add(data.Xup[i], data.Ic[i], data.Ic[tree.parent[i]], work)
     for r in range(nv):
         for k in range(nv):
             data.M[r, k] = 0.0
@@ -207,13 +202,13 @@ def crba_kernel(tree, data):
     for i in range(tree.n_bodies):
         for k in range(tree.n_dof[i]):
             col = tree.v_index[i] + k
-            mat6_vec(data.Ic[i], data.S[i, :, k], F)
+            mat6_vec(data.Ic[i], tree.S[i, :, k], F)
             j = i
             while j >= 0:
                 for m in range(tree.n_dof[j]):
                     s = 0.0
                     for r in range(6):
-                        s += F[r] * data.S[j, r, m]
+                        s += F[r] * tree.S[j, r, m]
                     data.M[col, tree.v_index[j] + m] = s
                     data.M[tree.v_index[j] + m, col] = s
                 if tree.parent[j] >= 0:
@@ -263,6 +258,7 @@ def aba_kernel(tree, data, tau, qdd):
     Ia = np.empty((6, 6))
     pa = np.empty(6)
     Dinv_u = np.empty(6)
+    work = np.empty((4, 3, 3))
     for i in range(tree.n_bodies):
         for r in range(6):
             for k in range(6):
@@ -279,17 +275,17 @@ def aba_kernel(tree, data, tau, qdd):
             for k in range(nd):
                 s = 0.0
                 for m in range(6):
-                    s += data.IA[i, r, m] * data.S[i, m, k]
+                    s += data.IA[i, r, m] * tree.S[i, m, k]
                 U[r, k] = s
         for k in range(nd):
             for m in range(nd):
                 s = 0.0
                 for r in range(6):
-                    s += data.S[i, r, k] * U[r, m]
+                    s += tree.S[i, r, k] * U[r, m]
                 D[k, m] = s
             s = tau[vi + k]
             for r in range(6):
-                s -= data.S[i, r, k] * data.pA[i, r]
+                s -= tree.S[i, r, k] * data.pA[i, r]
             u[k] = s
         if nd == 1:
             Dinv[0, 0] = 1.0 / D[0, 0]
@@ -315,7 +311,7 @@ def aba_kernel(tree, data, tau, qdd):
             for k in range(nd):
                 s += U[r, k] * Dinv_u[k]
             pa[r] = s
-        congruence_add(data.Xup[i], Ia, data.IA[p])
+        congruence_add(data.Xup[i], Ia, data.IA[p], work)
         mat6T_vec(data.Xup[i], pa, tmp)
         for r in range(6):
             data.pA[p, r] += tmp[r]
@@ -340,7 +336,7 @@ def aba_kernel(tree, data, tau, qdd):
         for r in range(6):
             s = a_prime[r]
             for k in range(nd):
-                s += data.S[i, r, k] * qdd[vi + k]
+                s += tree.S[i, r, k] * qdd[vi + k]
             data.a[i, r] = s
 
 

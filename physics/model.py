@@ -22,7 +22,7 @@ from collections import namedtuple
 
 import numpy as np
 
-from physics.spatial import plucker, rotation_about_axis, spatial_inertia
+from physics.spatial import plucker, spatial_inertia
 
 FREE = 0
 REVOLUTE = 1
@@ -37,14 +37,14 @@ Tree = namedtuple(
     "Tree",
     [
         "n_bodies", "nq", "nv", "nu",
-        "parent", "joint_type", "joint_axis", "q_index", "v_index", "n_dof",
+        "parent", "joint_type", "joint_axis", "S", "q_index", "v_index", "n_dof",
         "X_tree", "E_tree", "r_tree", "inertia", "mass", "com",
         "dof_body", "dof_parent", "lower", "upper", "has_limit", "damping", "armature",
         "stiffness", "damping_drive", "max_torque", "actuated_dof",
         "shape_type", "shape_body", "shape_size", "shape_rotation", "shape_position",
         "shape_slot", "n_slots",
         "gravity", "friction", "contact_erp", "contact_slop", "contact_margin",
-        "limit_erp", "solver_iterations", "max_speed",
+        "limit_erp", "solver_iterations", "solver_tolerance", "max_speed",
     ],
 )
 
@@ -172,7 +172,8 @@ class ModelBuilder:
         self.contact_slop = 0.0005  # penetration left alone (m), so resting contacts do not jitter
         self.contact_margin = 0.01  # contacts are made this far (m) before touching (speculative)
         self.limit_erp = 0.2
-        self.solver_iterations = 30
+        self.solver_iterations = 30  # most PGS sweeps per step
+        self.solver_tolerance = 1e-6  # N s: stop sweeping once no impulse changes by more
         self.max_speed = 100.0  # a velocity above this (m/s or rad/s) counts as a blow-up
         self._bodies = []  # dicts, in tree order
         self._dofs = []
@@ -291,6 +292,14 @@ class ModelBuilder:
                 if not b["mass"] > 0.0:
                     raise ModelError(f"body {b['name']!r} has mass {b['mass']}: mass must be > 0 kg")
                 inertia[i] = spatial_inertia(b["mass"], b["com"], b["inertia"])
+        # Motion subspaces, constant in body coordinates: S = 1 (6x6) for the free joint, (axis; 0)
+        # in column 0 for a revolute joint.
+        S = np.zeros((nb, 6, 6))
+        for i, b in enumerate(self._bodies):
+            if b["joint_type"] == FREE:
+                S[i] = np.eye(6)
+            else:
+                S[i, 0:3, 0] = b["axis"]
         dof_body = np.concatenate([[i] * n_dof[i] for i in range(nb)]).astype(np.int64)
         # The parent of each degree of freedom in the expanded tree (Featherstone §6.5): the previous
         # DoF of the same joint, or the last DoF of the parent body's joint; -1 for the first.
@@ -311,7 +320,7 @@ class ModelBuilder:
             n_bodies=nb, nq=nq, nv=nv, nu=len(actuated),
             parent=np.array([b["parent"] for b in self._bodies], dtype=np.int64),
             joint_type=np.array([b["joint_type"] for b in self._bodies], dtype=np.int64),
-            joint_axis=np.array([b["axis"] for b in self._bodies]),
+            joint_axis=np.array([b["axis"] for b in self._bodies]), S=S,
             q_index=q_index, v_index=v_index, n_dof=n_dof,
             X_tree=X_tree, E_tree=np.array([b["E"] for b in self._bodies]),
             r_tree=np.array([b["r"] for b in self._bodies]),
@@ -327,6 +336,7 @@ class ModelBuilder:
             gravity=self.gravity.copy(), friction=self.friction, contact_erp=self.contact_erp,
             contact_slop=self.contact_slop, contact_margin=self.contact_margin,
             limit_erp=self.limit_erp, solver_iterations=int(self.solver_iterations),
+            solver_tolerance=float(self.solver_tolerance),
             max_speed=float(self.max_speed),
             **d,
         )

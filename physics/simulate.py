@@ -248,7 +248,7 @@ def _servo(tree, data, solver, scene, k, dt):
                     solver.M_tilde[c, c2] += gain * J[r, c] * J[r, c2]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _add_row(solver, n_rows, slot, kind, bias):
     solver.row_slot[n_rows] = slot
     solver.row_kind[n_rows] = kind
@@ -268,7 +268,7 @@ def _finish_rows(tree, solver, n_rows):
         solver.A_diag[r] = s * (1.0 + 1e-6) + 1e-12  # tiny regularisation (constraint force mixing)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _row_velocity(solver, r, v, nv):
     s = 0.0
     for c in range(nv):
@@ -276,7 +276,7 @@ def _row_velocity(solver, r, v, nv):
     return s
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _apply_impulse(solver, r, delta, v, nv):
     for c in range(nv):
         v[c] += solver.Y[r, c] * delta
@@ -375,6 +375,7 @@ def substep_kernel(tree, data, solver, scene, k, dt):
     # Projected Gauss-Seidel over the rows.
     mu = tree.friction
     for iteration in range(tree.solver_iterations):
+        largest_change = 0.0
         for r0 in range(0, n_contact_rows, 3):
             r1, r2 = r0 + 1, r0 + 2
             old = solver.impulse[r0]
@@ -394,11 +395,15 @@ def substep_kernel(tree, data, solver, scene, k, dt):
             solver.impulse[r2] = new2
             _apply_impulse(solver, r1, new1 - old1, v, nv)
             _apply_impulse(solver, r2, new2 - old2, v, nv)
+            largest_change = max(largest_change, abs(new - old), abs(new1 - old1), abs(new2 - old2))
         for r in range(n_contact_rows, n_rows):
             old = solver.impulse[r]
             new = max(0.0, old + (solver.bias[r] - _row_velocity(solver, r, v, nv)) / solver.A_diag[r])
             solver.impulse[r] = new
             _apply_impulse(solver, r, new - old, v, nv)
+            largest_change = max(largest_change, abs(new - old))
+        if largest_change < tree.solver_tolerance:
+            break  # converged: warm-started resting contacts usually get here in a few sweeps
     # Remember impulses; report contact forces.
     for slot in range(tree.n_slots):
         scene.contact_active[k, slot] = solver.active[slot]

@@ -87,21 +87,48 @@ def mat6T_vec(X, f, out):
 
 
 @njit(cache=True)
-def congruence_add(X, I_child, I_parent):
-    """I_parent += X^T I_child X: moves an inertia from child to parent coordinates (eq. 2.66)."""
-    tmp = np.empty((6, 6))
-    for i in range(6):
-        for j in range(6):
-            s = 0.0
-            for k in range(6):
-                s += I_child[i, k] * X[k, j]
-            tmp[i, j] = s
-    for i in range(6):
-        for j in range(6):
-            s = 0.0
-            for k in range(6):
-                s += X[k, i] * tmp[k, j]
-            I_parent[i, j] += s
+def congruence_add(X, I_child, I_parent, work):
+    """I_parent += X^T I_child X: moves an inertia from child to parent coordinates (eq. 2.66).
+
+    Uses the block structure X = [E 0; F E] (F = -E r×) and I = [A B; Bᵀ C] instead of 6x6
+    products: with P = A E + B F, Q = B E, U = Bᵀ E + C F, W = C E,
+        Xᵀ I X = [Eᵀ P + Fᵀ U,  Eᵀ Q + Fᵀ W;  (…)ᵀ,  Eᵀ W]
+    about a third of the multiplications of the plain 6x6 product. ``work`` is (4, 3, 3) scratch
+    space, passed in because allocating it here would cost as much as the arithmetic.
+    """
+    P, Q, U, W = work[0], work[1], work[2], work[3]
+    for i in range(3):
+        for j in range(3):
+            p = 0.0
+            qq = 0.0
+            u = 0.0
+            w = 0.0
+            for k in range(3):
+                E_kj = X[k, j]
+                F_kj = X[k + 3, j]
+                p += I_child[i, k] * E_kj + I_child[i, k + 3] * F_kj
+                qq += I_child[i, k + 3] * E_kj
+                u += I_child[i + 3, k] * E_kj + I_child[i + 3, k + 3] * F_kj
+                w += I_child[i + 3, k + 3] * E_kj
+            P[i, j] = p
+            Q[i, j] = qq
+            U[i, j] = u
+            W[i, j] = w
+    for i in range(3):
+        for j in range(3):
+            top_left = 0.0
+            top_right = 0.0
+            bottom_right = 0.0
+            for k in range(3):
+                E_ki = X[k, i]
+                F_ki = X[k + 3, i]
+                top_left += E_ki * P[k, j] + F_ki * U[k, j]
+                top_right += E_ki * Q[k, j] + F_ki * W[k, j]
+                bottom_right += E_ki * W[k, j]
+            I_parent[i, j] += top_left
+            I_parent[i, j + 3] += top_right
+            I_parent[j + 3, i] += top_right
+            I_parent[i + 3, j + 3] += bottom_right
 
 
 @njit(cache=True)
@@ -154,15 +181,14 @@ def spatial_inertia(mass, com, inertia_com):
 
 
 @njit(cache=True)
-def rotation_about_axis(axis, angle):
-    """World-from-body rotation R for a turn of ``angle`` (rad) about unit ``axis`` (Rodrigues).
+def rotation_about_axis_into(axis, angle, R):
+    """R = the world-from-body rotation for a turn of ``angle`` (rad) about unit ``axis`` (Rodrigues).
 
-    R = I + sin θ a× + (1 - cos θ) a× a×. Example: axis z, θ = π/2 maps x to y.
+    R = I + sin θ a× + (1 - cos θ) a× a×. Example: axis z, θ = π/2 maps x to y. Written into R (3x3).
     """
     s = np.sin(angle)
     c = 1.0 - np.cos(angle)
     x, y, z = axis[0], axis[1], axis[2]
-    R = np.empty((3, 3))
     R[0, 0] = 1.0 - c * (y * y + z * z)
     R[0, 1] = -s * z + c * x * y
     R[0, 2] = s * y + c * x * z
@@ -172,14 +198,12 @@ def rotation_about_axis(axis, angle):
     R[2, 0] = -s * y + c * x * z
     R[2, 1] = s * x + c * y * z
     R[2, 2] = 1.0 - c * (x * x + y * y)
-    return R
 
 
 @njit(cache=True)
-def quaternion_to_rotation(quat):
-    """World-from-body rotation matrix of a unit quaternion (w, x, y, z)."""
+def quaternion_to_rotation_into(quat, R):
+    """R = the world-from-body rotation matrix of a unit quaternion (w, x, y, z), written into R."""
     w, x, y, z = quat[0], quat[1], quat[2], quat[3]
-    R = np.empty((3, 3))
     R[0, 0] = 1.0 - 2.0 * (y * y + z * z)
     R[0, 1] = 2.0 * (x * y - w * z)
     R[0, 2] = 2.0 * (x * z + w * y)
@@ -189,6 +213,21 @@ def quaternion_to_rotation(quat):
     R[2, 0] = 2.0 * (x * z - w * y)
     R[2, 1] = 2.0 * (y * z + w * x)
     R[2, 2] = 1.0 - 2.0 * (x * x + y * y)
+
+
+@njit(cache=True)
+def rotation_about_axis(axis, angle):
+    """The world-from-body rotation for a turn of ``angle`` about ``axis``, as a new 3x3 array."""
+    R = np.empty((3, 3))
+    rotation_about_axis_into(axis, angle, R)
+    return R
+
+
+@njit(cache=True)
+def quaternion_to_rotation(quat):
+    """The world-from-body rotation of a unit quaternion (w, x, y, z), as a new 3x3 array."""
+    R = np.empty((3, 3))
+    quaternion_to_rotation_into(quat, R)
     return R
 
 
