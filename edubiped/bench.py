@@ -47,25 +47,28 @@ def _random_targets(model, rng, n):
 
 def time_physics(model, n_copies, seconds=1.0, substeps=6, repeats=3):
     """Aggregate physics steps per second for n_copies standing bipeds under random drive targets
-    (a new target every ``substeps`` steps, as the env does), contact active."""
+    (a new target every ``substeps`` steps, as the env does), contact active. Only the
+    ``physics.step`` calls are timed; drawing targets and resetting fallen copies is not."""
     rng = np.random.default_rng(0)
+    stance = _stance(model)
     best = 0.0
     for _ in range(repeats):
         scene = physics.make_scene(model, n_copies)
-        env = _stance(model)
-        scene.q[:] = env
+        scene.q[:] = stance
         physics.step(model, scene, None, substeps)
         calls = 0
+        stepping = 0.0
         start = time.perf_counter()
         while time.perf_counter() - start < seconds:
             scene.drive_target[:] = _random_targets(model, rng, n_copies)
+            before = time.perf_counter()
             physics.step(model, scene, None, substeps)
+            stepping += time.perf_counter() - before
             calls += 1
             fallen = (scene.q[:, 2] < 0.6) | (scene.status != physics.OK)
             for k in np.nonzero(fallen)[0]:
-                physics.reset_copy(scene, k, env)
-        elapsed = time.perf_counter() - start
-        best = max(best, calls * substeps * n_copies / elapsed)
+                physics.reset_copy(scene, k, stance)
+        best = max(best, calls * substeps * n_copies / stepping)
     return best
 
 

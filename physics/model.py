@@ -172,7 +172,7 @@ class ModelBuilder:
         self.contact_slop = 0.0005  # penetration left alone (m), so resting contacts do not jitter
         self.contact_margin = 0.01  # contacts are made this far (m) before touching (speculative)
         self.limit_erp = 0.2
-        self.solver_iterations = 30  # most PGS sweeps per step
+        self.solver_iterations = 20  # most PGS sweeps per step (warm-started)
         self.solver_tolerance = 1e-6  # N s: stop sweeping once no impulse changes by more
         self.max_speed = 100.0  # a velocity above this (m/s or rad/s) counts as a blow-up
         self._bodies = []  # dicts, in tree order

@@ -97,8 +97,8 @@ def reset_copy(scene, k, q, v=None):
 #: Sub-step workspace beyond the dynamics ``Data``: constraint rows and the Cholesky factor.
 Solver = namedtuple(
     "Solver",
-    ["M_tilde", "tau", "v_free", "dv", "J", "Y", "bias", "impulse", "A_diag", "row_slot",
-     "row_kind", "distance", "point", "active", "work", "servo_jacobian"],
+    ["M_tilde", "L", "L_inv", "M_inv", "tau", "v_free", "dv", "J", "Y", "bias", "impulse", "A_diag", "row_slot",
+     "row_kind", "distance", "point", "active", "work", "servo_jacobian", "velocity"],
 )
 ROW_CONTACT = 0  # three rows: normal, tangent x, tangent y
 ROW_LOWER = 1
@@ -110,12 +110,67 @@ def make_solver(tree):
     nv = tree.nv
     max_rows = 3 * tree.n_slots + 2 * nv
     return Solver(
-        np.zeros((nv, nv)), np.zeros(nv), np.zeros(nv), np.zeros(nv),
+        np.zeros((nv, nv)), np.zeros((nv, nv)), np.zeros((nv, nv)), np.zeros((nv, nv)), np.zeros(nv),
+        np.zeros(nv), np.zeros(nv),
         np.zeros((max_rows, nv)), np.zeros((max_rows, nv)), np.zeros(max_rows), np.zeros(max_rows),
         np.zeros(max_rows), np.zeros(max_rows, np.int64), np.zeros(max_rows, np.int64),
         np.zeros(tree.n_slots), np.zeros((tree.n_slots, 3)), np.zeros(tree.n_slots, np.bool_),
-        np.zeros(nv), np.zeros((6, nv)),
+        np.zeros(nv), np.zeros((6, nv)), np.zeros(nv),
     )
+
+
+@njit(cache=True)
+def cholesky(A, L, n):
+    """A = L Lᵀ for symmetric positive definite A[:n, :n] (lower-triangular L)."""
+    for i in range(n):
+        for j in range(i + 1):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            if i == j:
+                L[i, i] = np.sqrt(s)
+            else:
+                L[i, j] = s / L[j, j]
+        for j in range(i + 1, n):
+            L[i, j] = 0.0
+
+
+@njit(cache=True)
+def inverse_from_cholesky(L, L_inv, A_inv, n):
+    """A⁻¹ = L⁻ᵀ L⁻¹ from A = L Lᵀ: the triangular inverse first, then its Gram product.
+
+    The constraint rows need M̃⁻¹ Jᵀ for every row; with M̃⁻¹ formed once (about n³/3
+    multiply-adds), each row is a sparse product instead of two triangular solves with
+    divisions, which for the biped's 20 DoF is several times faster.
+    """
+    for j in range(n):
+        L_inv[j, j] = 1.0 / L[j, j]
+        for i in range(j + 1, n):
+            s = 0.0
+            for k in range(j, i):
+                s += L[i, k] * L_inv[k, j]
+            L_inv[i, j] = -s / L[i, i]
+        for i in range(j):
+            L_inv[i, j] = 0.0
+    for i in range(n):
+        for j in range(i, n):
+            s = 0.0
+            for k in range(j, n):
+                s += L_inv[k, i] * L_inv[k, j]
+            A_inv[i, j] = s
+            A_inv[j, i] = s
+
+
+@njit(cache=True)
+def symmetric_times(A, x, out, n):
+    """out = A x for a symmetric A, skipping the zeros of x (constraint rows are sparse)."""
+    for c in range(n):
+        out[c] = 0.0
+    for k in range(n):
+        xk = x[k]
+        if xk != 0.0:
+            for c in range(n):
+                out[c] += A[k, c] * xk
 
 
 @njit(cache=True)
@@ -258,10 +313,10 @@ def _add_row(solver, n_rows, slot, kind, bias):
 
 @njit(cache=True)
 def _finish_rows(tree, solver, n_rows):
-    """Y = M̃⁻¹ Jᵀ (one solve per row) and the diagonal of A = J M̃⁻¹ Jᵀ."""
+    """Y = M̃⁻¹ Jᵀ (one sparse product per row) and the diagonal of A = J M̃⁻¹ Jᵀ."""
     nv = tree.nv
     for r in range(n_rows):
-        ltdl_solve(tree, solver.M_tilde, solver.J[r], solver.Y[r])
+        symmetric_times(solver.M_inv, solver.J[r], solver.Y[r], nv)
         s = 0.0
         for c in range(nv):
             s += solver.J[r, c] * solver.Y[r, c]
@@ -314,9 +369,10 @@ def substep_kernel(tree, data, solver, scene, k, dt):
             solver.M_tilde[j, j] += dt * (kd + dt * kp)
         solver.tau[j] += drive
     _servo(tree, data, solver, scene, k, dt)
-    ltdl(tree, solver.M_tilde)  # M̃ now holds its own Lᵀ D L factors
+    cholesky(solver.M_tilde, solver.L, nv)
+    inverse_from_cholesky(solver.L, solver.L_inv, solver.M_inv, nv)
     # 3. Unconstrained velocity q̇* = q̇ + dt M̃⁻¹ (τ - C).
-    ltdl_solve(tree, solver.M_tilde, solver.tau, solver.dv)
+    symmetric_times(solver.M_inv, solver.tau, solver.dv, nv)
     for c in range(nv):
         solver.v_free[c] = v[c] + dt * solver.dv[c]
     # 4. Constraint rows: ground contacts, then joint limits.
@@ -363,15 +419,23 @@ def substep_kernel(tree, data, solver, scene, k, dt):
             solver.J[n_rows, j] = 1.0 if side == 0 else -1.0
             n_rows = _add_row(solver, n_rows, j, ROW_LOWER + side, bias)
     _finish_rows(tree, solver, n_rows)
-    # Warm start from last sub-step's impulses.
+    # Warm start from last sub-step's impulses: q̇ = q̇* + M̃⁻¹ Jᵀ λ₀. The solve works on its own
+    # array (not the scene's), which lets the compiler keep it out of the scene's memory.
+    velocity = solver.velocity
     for c in range(nv):
-        v[c] = solver.v_free[c]
+        solver.work[c] = 0.0
     for r in range(n_rows):
         if r < n_contact_rows:
             solver.impulse[r] = scene.contact_impulse[k, solver.row_slot[r], r % 3]  # contact rows come in threes
         else:
             solver.impulse[r] = scene.limit_impulse[k, solver.row_slot[r], solver.row_kind[r] - ROW_LOWER]
-        _apply_impulse(solver, r, solver.impulse[r], v, nv)
+        impulse = solver.impulse[r]
+        if impulse != 0.0:
+            for c in range(nv):
+                solver.work[c] += solver.J[r, c] * impulse
+    symmetric_times(solver.M_inv, solver.work, solver.dv, nv)
+    for c in range(nv):
+        velocity[c] = solver.v_free[c] + solver.dv[c]
     # Projected Gauss-Seidel over the rows.
     mu = tree.friction
     for iteration in range(tree.solver_iterations):
@@ -379,12 +443,12 @@ def substep_kernel(tree, data, solver, scene, k, dt):
         for r0 in range(0, n_contact_rows, 3):
             r1, r2 = r0 + 1, r0 + 2
             old = solver.impulse[r0]
-            new = max(0.0, old + (solver.bias[r0] - _row_velocity(solver, r0, v, nv)) / solver.A_diag[r0])
+            new = max(0.0, old + (solver.bias[r0] - _row_velocity(solver, r0, velocity, nv)) / solver.A_diag[r0])
             solver.impulse[r0] = new
-            _apply_impulse(solver, r0, new - old, v, nv)
+            _apply_impulse(solver, r0, new - old, velocity, nv)
             old1, old2 = solver.impulse[r1], solver.impulse[r2]
-            new1 = old1 - _row_velocity(solver, r1, v, nv) / solver.A_diag[r1]
-            new2 = old2 - _row_velocity(solver, r2, v, nv) / solver.A_diag[r2]
+            new1 = old1 - _row_velocity(solver, r1, velocity, nv) / solver.A_diag[r1]
+            new2 = old2 - _row_velocity(solver, r2, velocity, nv) / solver.A_diag[r2]
             bound = mu * new
             norm = np.sqrt(new1 * new1 + new2 * new2)
             if norm > bound:  # project onto the Coulomb disc |λ_t| <= μ λ_n
@@ -393,17 +457,19 @@ def substep_kernel(tree, data, solver, scene, k, dt):
                 new2 *= scale
             solver.impulse[r1] = new1
             solver.impulse[r2] = new2
-            _apply_impulse(solver, r1, new1 - old1, v, nv)
-            _apply_impulse(solver, r2, new2 - old2, v, nv)
+            _apply_impulse(solver, r1, new1 - old1, velocity, nv)
+            _apply_impulse(solver, r2, new2 - old2, velocity, nv)
             largest_change = max(largest_change, abs(new - old), abs(new1 - old1), abs(new2 - old2))
         for r in range(n_contact_rows, n_rows):
             old = solver.impulse[r]
-            new = max(0.0, old + (solver.bias[r] - _row_velocity(solver, r, v, nv)) / solver.A_diag[r])
+            new = max(0.0, old + (solver.bias[r] - _row_velocity(solver, r, velocity, nv)) / solver.A_diag[r])
             solver.impulse[r] = new
-            _apply_impulse(solver, r, new - old, v, nv)
+            _apply_impulse(solver, r, new - old, velocity, nv)
             largest_change = max(largest_change, abs(new - old))
         if largest_change < tree.solver_tolerance:
             break  # converged: warm-started resting contacts usually get here in a few sweeps
+    for c in range(nv):
+        v[c] = velocity[c]
     # Remember impulses; report contact forces.
     for slot in range(tree.n_slots):
         scene.contact_active[k, slot] = solver.active[slot]
