@@ -16,26 +16,27 @@ import physics
 from edubiped import biped
 
 _COMPILE_SNIPPET = (
-    "import time; t = time.perf_counter(); import physics; from edubiped.biped import build; "
-    "m = build(); s = physics.make_scene(m, 2); physics.step(m, s, 0.005, 2); "
-    "import edubiped.env as e; v = e.BipedVecEnv(2); v.reset(seed=0); v.step(__import__('numpy').zeros((2, 14))); "
+    "import time; t = time.perf_counter(); import numpy as np, edubiped.env as e; "
+    "v = e.BipedVecEnv({agents}); v.reset(seed=0); v.step(np.zeros(({agents}, 14))); "
     "print(time.perf_counter() - t)"
 )
 
 
-def _compile_seconds(cache_dir):
+def _compile_seconds(cache_dir, agents):
     """Wall time from import to the first env step in a fresh process, with this numba cache."""
     env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
-    out = subprocess.run([sys.executable, "-c", _COMPILE_SNIPPET], env=env, capture_output=True,
-                         text=True, timeout=600, check=True)
+    out = subprocess.run([sys.executable, "-c", _COMPILE_SNIPPET.format(agents=agents)], env=env,
+                         capture_output=True, text=True, timeout=600, check=True)
     return float(out.stdout.strip().splitlines()[-1])
 
 
-def jit_times():
-    """(cold, warm) seconds: first run compiling into an empty on-disk cache, then from that cache."""
+def jit_times(agents=1):
+    """(cold, warm) seconds to a first env step: compiling into an empty on-disk cache, then
+    loading from it. One agent (``play``) compiles the serial stepper; several (training) also
+    compile the parallel one."""
     with tempfile.TemporaryDirectory() as cache_dir:
-        cold = _compile_seconds(cache_dir)
-        warm = _compile_seconds(cache_dir)
+        cold = _compile_seconds(cache_dir, agents)
+        warm = _compile_seconds(cache_dir, agents)
     return cold, warm
 
 
@@ -125,7 +126,8 @@ def bench_physics(copies=(1, 8, 64), with_jit=True):
         "threads": threads,
     }
     if with_jit:
-        result["jit_cold_s"], result["jit_warm_s"] = jit_times()
+        result["jit_cold_s"], result["jit_warm_s"] = jit_times(agents=1)
+        result["jit_cold_parallel_s"], result["jit_warm_parallel_s"] = jit_times(agents=8)
     return result
 
 
@@ -167,8 +169,10 @@ def physics_table(result):
     for n, rate in result["steps_per_second"].items():
         rows.append((f"steps_per_second, {n} copies ({result['threads']} threads)", f"{rate:,.0f}"))
     if "jit_cold_s" in result:
-        rows.append(("jit_cold_s (empty cache)", f"{result['jit_cold_s']:.1f} s"))
-        rows.append(("jit_warm_s (on-disk cache)", f"{result['jit_warm_s']:.1f} s"))
+        rows.append(("jit_cold_s (1 agent, empty cache)", f"{result['jit_cold_s']:.1f} s"))
+        rows.append(("jit_warm_s (1 agent, on-disk cache)", f"{result['jit_warm_s']:.1f} s"))
+        rows.append(("jit_cold_parallel_s (8 agents, empty cache)", f"{result['jit_cold_parallel_s']:.1f} s"))
+        rows.append(("jit_warm_parallel_s (8 agents, on-disk cache)", f"{result['jit_warm_parallel_s']:.1f} s"))
     return format_table(rows)
 
 

@@ -14,7 +14,7 @@ import math
 
 import gymnasium
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 import physics
 from edubiped import biped, rewards
@@ -208,9 +208,10 @@ def _observe_copy(tree, q, v, bodies, joint_dofs, lower, upper, out, pose):
     pose[8] = Rp[0, 0]
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def observe_kernel(tree, q, v, bodies, joint_dofs, lower, upper, out, pose):
-    for k in prange(q.shape[0]):
+    """Observations of every agent (a plain loop: a few µs each, not worth a parallel compile)."""
+    for k in range(q.shape[0]):
         _observe_copy(tree, q[k], v[k], bodies, joint_dofs, lower, upper, out[k], pose[k])
 
 

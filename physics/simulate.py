@@ -22,6 +22,7 @@ and not stepped further, so a caller can reset it instead of learning from it.
 from collections import namedtuple
 
 import numpy as np
+import numba
 from numba import njit, prange
 
 from physics.contact import ground_contacts_kernel, point_jacobian_row
@@ -303,7 +304,7 @@ def _servo(tree, data, solver, scene, k, dt):
                     solver.M_tilde[c, c2] += gain * J[r, c] * J[r, c2]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _add_row(solver, n_rows, slot, kind, bias):
     solver.row_slot[n_rows] = slot
     solver.row_kind[n_rows] = kind
@@ -323,7 +324,7 @@ def _finish_rows(tree, solver, n_rows):
         solver.A_diag[r] = s * (1.0 + 1e-6) + 1e-12  # tiny regularisation (constraint force mixing)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _row_velocity(solver, r, v, nv):
     s = 0.0
     for c in range(nv):
@@ -331,7 +332,7 @@ def _row_velocity(solver, r, v, nv):
     return s
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _apply_impulse(solver, r, delta, v, nv):
     for c in range(nv):
         v[c] += solver.Y[r, c] * delta
@@ -535,9 +536,18 @@ def step_copy_kernel(tree, scene, k, dt, n_substeps):
             return
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def step_kernel(tree, scene, dt, n_substeps):
-    """Advance every copy by n_substeps sub-steps of dt, in parallel over copies (prange)."""
+    """Advance every copy by n_substeps sub-steps of dt, one after the other, on one core."""
+    for k in range(scene.q.shape[0]):
+        if scene.status[k] == OK:
+            step_copy_kernel(tree, scene, k, dt, n_substeps)
+
+
+@njit(cache=True, parallel=True)
+def step_parallel_kernel(tree, scene, dt, n_substeps):
+    """The same, the copies spread over numba's threads (prange). Compiled only when first used
+    with several copies: the parallel compile doubles the first run's compile time."""
     for k in prange(scene.q.shape[0]):
         if scene.status[k] == OK:
             step_copy_kernel(tree, scene, k, dt, n_substeps)
@@ -545,11 +555,17 @@ def step_kernel(tree, scene, dt, n_substeps):
 
 def step(model, scene, dt=None, n_substeps=1):
     """Advance all copies of ``scene`` by ``n_substeps`` steps of ``dt`` seconds (default
-    ``model.dt_default``) in one jitted, parallel call. Returns ``scene.status`` (0 ok, 1 blew up)."""
+    ``model.dt_default``) in one jitted call, so nothing in the sub-step loop returns to Python;
+    several copies run in parallel on numba's threads (``numba.set_num_threads``). Copies are
+    independent, so the number of threads never changes a result. Returns ``scene.status``
+    (0 ok, 1 blew up)."""
     dt = model.dt_default if dt is None else float(dt)
     if not dt > 0.0:
         raise ValueError(f"dt must be > 0 seconds, got {dt}")
     if int(n_substeps) < 1:
         raise ValueError(f"n_substeps must be >= 1, got {n_substeps}")
-    step_kernel(model.tree, scene, dt, int(n_substeps))
+    if scene.q.shape[0] == 1 or numba.get_num_threads() == 1:
+        step_kernel(model.tree, scene, dt, int(n_substeps))
+    else:
+        step_parallel_kernel(model.tree, scene, dt, int(n_substeps))
     return scene.status
