@@ -132,27 +132,44 @@ def bench_physics(copies=(1, 8, 64), with_jit=True):
 
 
 def bench_env(agent_counts=(8, 64), seconds=2.0, repeats=3):
-    """Env steps per second of BipedVecEnv under random actions, and the share the env adds to
-    the raw physics of the same decisions."""
-    from edubiped.env import BipedVecEnv
+    """Env steps per second of BipedVecEnv under random actions, and what the env adds to the
+    physics: the time of ``env.step`` over the time of the ``physics.step`` calls made inside it
+    (the same decisions, so the same contact states and resets), minus one."""
+    from edubiped import env as env_module
+
+    real_step = env_module.physics.step
+    physics_seconds = [0.0]
+
+    def timed_step(*args, **kwargs):
+        start = time.perf_counter()
+        status = real_step(*args, **kwargs)
+        physics_seconds[0] += time.perf_counter() - start
+        return status
 
     results = {}
     for n in agent_counts:
-        env = BipedVecEnv(n)
+        env = env_module.BipedVecEnv(n)
         env.reset(seed=0)
         rng = np.random.default_rng(0)
-        physics_rate = time_physics(env.model, n, seconds=seconds, substeps=env.config["decision_period"],
-                                    repeats=repeats) / env.config["decision_period"]
-        best = 0.0
+        best = None
         for _ in range(repeats):
+            physics_seconds[0] = 0.0
             steps = 0
-            start = time.perf_counter()
-            while time.perf_counter() - start < seconds:
-                env.step(rng.uniform(-1, 1, (n, env.model.nu)))
-                steps += n
-            best = max(best, steps / (time.perf_counter() - start))
-        results[str(n)] = {"env_steps_per_second": best, "physics_only_steps_per_second": physics_rate,
-                           "overhead": physics_rate / best - 1.0}
+            env_module.physics.step = timed_step
+            try:
+                start = time.perf_counter()
+                while time.perf_counter() - start < seconds:
+                    env.step(rng.uniform(-1, 1, (n, env.model.nu)))
+                    steps += n
+                elapsed = time.perf_counter() - start
+            finally:
+                env_module.physics.step = real_step
+            trial = {"env_steps_per_second": steps / elapsed,
+                     "physics_only_steps_per_second": steps / physics_seconds[0],
+                     "overhead": elapsed / physics_seconds[0] - 1.0}
+            if best is None or trial["env_steps_per_second"] > best["env_steps_per_second"]:
+                best = trial
+        results[str(n)] = best
     return results
 
 

@@ -209,9 +209,9 @@ def _observe_copy(tree, q, v, bodies, joint_dofs, lower, upper, out, pose):
 
 
 @njit(cache=True)
-def observe_kernel(tree, q, v, bodies, joint_dofs, lower, upper, out, pose):
-    """Observations of every agent (a plain loop: a few µs each, not worth a parallel compile)."""
-    for k in range(q.shape[0]):
+def observe_kernel(tree, q, v, agents, bodies, joint_dofs, lower, upper, out, pose):
+    """Observations of the given agents (a plain loop: a few µs each, not worth a parallel compile)."""
+    for k in agents:
         _observe_copy(tree, q[k], v[k], bodies, joint_dofs, lower, upper, out[k], pose[k])
 
 
@@ -267,7 +267,9 @@ class BipedVecEnv:
         self._obs = np.zeros((n, OBSERVATION_SIZE), np.float32)
         self._pose = np.zeros((n, 9))
         self._rngs = [np.random.default_rng(i) for i in range(n)]
+        self._all_agents = np.arange(n)
         self._stand_q = self._ready_stance()
+        self._joint_q = tree.q_index[tree.dof_body[self._joint_dofs]]
 
     # -- state ----------------------------------------------------------------------------------
     def _ready_stance(self):
@@ -310,9 +312,8 @@ class BipedVecEnv:
         noise = self.config["reset_noise"]
         q = self._stand_q.copy()
         v = np.zeros(self.model.nv)
-        for u, dof in enumerate(self._joint_dofs):
-            q[tree.q_index[tree.dof_body[dof]]] += rng.uniform(-noise, noise)
-            v[dof] = rng.uniform(-noise, noise)
+        q[self._joint_q] += rng.uniform(-noise, noise, len(self._joint_dofs))
+        v[self._joint_dofs] = rng.uniform(-noise, noise, len(self._joint_dofs))
         physics.reset_copy(self.scene, k, q, v)
         self.scene.drive_target[k] = 0.5 * (self.action_low + self.action_high)
         self.scene.external_force[k] = 0.0
@@ -337,9 +338,11 @@ class BipedVecEnv:
         return self._obs.copy(), info
 
     # -- observation ----------------------------------------------------------------------------
-    def _observe(self):
+    def _observe(self, agents=None):
+        """Fill the observations (of all agents, or of ``agents`` after their reset)."""
         scene = self.scene
-        observe_kernel(self.model.tree, scene.q, scene.v, self._bodies, self._joint_dofs,
+        agents = self._all_agents if agents is None else agents
+        observe_kernel(self.model.tree, scene.q, scene.v, agents, self._bodies, self._joint_dofs,
                        self._joint_lower, self._joint_upper, self._obs, self._pose)
         steps = np.minimum(self._steps, self._window)
         span = np.maximum(steps, 1)[:, None] * self.control_dt
@@ -417,15 +420,18 @@ class BipedVecEnv:
         if done.any() and self.autoreset:
             info["final_obs"] = obs_final.copy()
             info["_final_obs"] = done.copy()
-            for k in np.nonzero(done)[0]:
+            ended = np.nonzero(done)[0]
+            for k in ended:
                 self._reset_agent(k)
-            self._observe()
+            self._observe(ended)
         elif done.any():
             self._obs[:] = obs_final
         return self._obs.copy(), reward.astype(np.float32), terminated, truncated, info
 
     def _apply_pushes(self):
         force = self.config["push_force"]
+        if force == 0.0 and not self._push_left.any():
+            return  # the common case: no pushes configured and none under way
         scene = self.scene
         dt = self.control_dt
         for k in range(self.num_envs):
