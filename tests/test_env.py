@@ -16,7 +16,9 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 @pytest.mark.parametrize("env_id", ["EduBiped-Walk-v0", "EduBiped-Stand-v0"])
 def test_check_env(env_id):
     env = gymnasium.make(env_id)
-    check_env(env.unwrapped, skip_render_check=True)
+    # The registered env's render check would open a "human" window; the spec-less env checks
+    # the rest, render included, and rgb_array is checked by test_rgb_array_frames_show_the_biped.
+    check_env(BipedEnv(skill=env.unwrapped.skill))
     assert env.spec.max_episode_steps == 1000
     obs, info = env.reset(seed=0)
     assert obs.shape == (OBSERVATION_SIZE,) and obs.dtype == np.float32
@@ -184,3 +186,21 @@ def test_get_state_set_state_continues_bit_for_bit():
     other.set_state(state)
     for a, obs in zip(actions[10:], expected):
         assert np.array_equal(other.step(a)[0], obs)
+
+
+def test_rgb_array_frames_show_the_biped():
+    pytest.importorskip("pyvista", reason="pyvista (the render extra) is not installed")
+    from edubiped.render import headless
+
+    reason = headless.offscreen_unavailable_reason()
+    if reason is not None:
+        pytest.skip(reason)
+    env = BipedEnv(render_mode="rgb_array")
+    env.reset(seed=0)
+    first = env.render()
+    assert first.ndim == 3 and first.shape[2] == 3 and first.dtype == np.uint8
+    assert first.std() > 5  # not a blank image
+    for _ in range(20):
+        env.step(np.ones(14))
+    assert np.mean(np.any(env.render() != first, axis=2)) > 0.001  # the biped moved
+    env.close()
