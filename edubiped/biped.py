@@ -21,10 +21,11 @@ Proportions (1.80 m from sole to the top of the torso capsule, 60.4 kg; no arms,
 | shin_*     | capsule r 0.05, length 0.42 m  | 3.5     | knee pitch            |
 | foot_*     | box 0.22 x 0.10 x 0.06 m       | 1.2     | ankle pitch, roll     |
 
-Inertias are those of solid cylinders and boxes of these sizes. Drive gains are twice DeepMimic's PD
-gains for a humanoid of this size (hip and knee 500/50 there), with ankles near the knees: at
-DeepMimic's gains the ready stance of a = 0 slowly sits down backwards and falls after 3 s; at 1.5x
-it stands for a whole 30 s episode, and 2x leaves a margin (measured with ``BipedEnv``, zero actions).
+Inertias are those of solid cylinders and boxes of these sizes. Drive gains (hip and knee
+kp 1200 N m/rad, kd 120 N m s/rad) are twice our first gains (600/60, a little above DeepMimic's
+500/50 for a humanoid of this size), with ankles near the knees: at the first gains the ready
+stance of a = 0 slowly sits down backwards and falls after 3 s; at 1.5x it stands for a whole
+30 s episode, and 2x leaves a margin (measured with ``BipedEnv``, zero actions).
 """
 import numpy as np
 
