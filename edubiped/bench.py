@@ -80,7 +80,8 @@ def _stance(model):
 
 
 def time_aba(model, calls=20000, repeats=5):
-    """Microseconds per ABA call on the biped (a jitted loop, so no Python overhead is counted)."""
+    """Microseconds per ABA call on the biped, with the joint transforms and velocities it needs
+    (a jitted loop, so no Python overhead is counted; the same work as Pinocchio's ``aba``)."""
     from numba import njit
 
     from physics.dynamics import aba_kernel, forward_kinematics_kernel, make_data
@@ -90,7 +91,7 @@ def time_aba(model, calls=20000, repeats=5):
         data = make_data(tree)
         qdd = np.zeros(tree.nv)
         for _ in range(n):
-            forward_kinematics_kernel(tree, data, q, qd)
+            forward_kinematics_kernel(tree, data, q, qd, False)
             aba_kernel(tree, data, tau, qdd)
         return qdd
 

@@ -46,14 +46,35 @@ def make_data(tree):
 
 
 @njit(cache=True)
-def forward_kinematics_kernel(tree, data, q, qd):
+def _world_pose(data, i, p, E_up, r_up):
+    """World pose of body i from its parent's: R_i = R_λ(i) E_upᵀ, p_i = p_λ(i) + R_λ(i) r_up."""
+    for r in range(3):
+        if p < 0:
+            data.p_world[i, r] = r_up[r]
+            for k in range(3):
+                data.R_world[i, r, k] = E_up[k, r]
+        else:
+            s = data.p_world[p, r]
+            for m in range(3):
+                s += data.R_world[p, r, m] * r_up[m]
+            data.p_world[i, r] = s
+            for k in range(3):
+                s = 0.0
+                for m in range(3):
+                    s += data.R_world[p, r, m] * E_up[k, m]
+                data.R_world[i, r, k] = s
+
+
+@njit(cache=True)
+def forward_kinematics_kernel(tree, data, q, qd, world=True):
     """Joint transforms, body poses and velocities (Featherstone §4.4 and spatial_v2's ``jcalc``).
 
     For each body i with parent λ(i):
         Xup_i = XJ(q_i) Xtree_i,   v_i = Xup_i v_λ(i) + S_i q̇_i,   c_i = v_i × vJ_i
     and the world pose R_i = R_λ(i) E_up^T, p_i = p_λ(i) + R_λ(i) r_up (world-from-body rotation, origin).
     Also fills ``S_world``: each degree of freedom's motion column in world coordinates at the world
-    origin, which the contact Jacobians are made of.
+    origin, which the contact Jacobians are made of. ``world=False`` skips the world poses and
+    columns: RNEA, CRBA and ABA need only Xup, v and c.
     """
     E_joint = np.empty((3, 3))
     R = np.empty((3, 3))
@@ -88,23 +109,9 @@ def forward_kinematics_kernel(tree, data, q, qd):
                 s += tree.E_tree[i, m, r] * r_joint[m]
             r_up[r] = s
         plucker(E_up, r_up, data.Xup[i])
-        # World pose.
         p = tree.parent[i]
-        for r in range(3):
-            if p < 0:
-                data.p_world[i, r] = r_up[r]
-                for k in range(3):
-                    data.R_world[i, r, k] = E_up[k, r]
-            else:
-                s = data.p_world[p, r]
-                for m in range(3):
-                    s += data.R_world[p, r, m] * r_up[m]
-                data.p_world[i, r] = s
-                for k in range(3):
-                    s = 0.0
-                    for m in range(3):
-                        s += data.R_world[p, r, m] * E_up[k, m]
-                    data.R_world[i, r, k] = s
+        if world:
+            _world_pose(data, i, p, E_up, r_up)
         # Velocities: v_i = Xup v_parent + vJ, c_i = v_i × vJ (cJ = 0 for these joint types).
         for r in range(6):
             s = 0.0
@@ -119,6 +126,8 @@ def forward_kinematics_kernel(tree, data, q, qd):
             for r in range(6):
                 data.v[i, r] = tmp[r] + vJ[r]
         cross_motion(data.v[i], vJ, data.c[i])
+        if not world:
+            continue
         # Motion columns in world coordinates: ω_w = R s_ω, v_O = R s_v + p × ω_w.
         Rw = data.R_world[i]
         pw = data.p_world[i]
@@ -398,18 +407,18 @@ def _vector(model, value, size, name):
     return array
 
 
-def compute_kinematics(model, q, qd=None):
-    """A ``Data`` with body poses (R_world, p_world) and velocities filled for (q, q̇)."""
+def compute_kinematics(model, q, qd=None, world=True):
+    """A ``Data`` with joint transforms and velocities, and (``world``) body poses, for (q, q̇)."""
     q = _vector(model, q, model.nq, "q")
     qd = np.zeros(model.nv) if qd is None else _vector(model, qd, model.nv, "qd")
     data = make_data(model.tree)
-    forward_kinematics_kernel(model.tree, data, q, qd)
+    forward_kinematics_kernel(model.tree, data, q, qd, world)
     return data
 
 
 def rnea(model, q, qd, qdd):
     """Inverse dynamics τ = M(q) q̈ + C(q, q̇) with gravity, no contact, drives or limits."""
-    data = compute_kinematics(model, q, qd)
+    data = compute_kinematics(model, q, qd, world=False)
     tau = np.zeros(model.nv)
     rnea_kernel(model.tree, data, _vector(model, qdd, model.nv, "qdd"), tau)
     return tau
@@ -417,14 +426,14 @@ def rnea(model, q, qd, qdd):
 
 def crba(model, q):
     """The joint-space inertia matrix M(q), symmetric positive definite (nv x nv)."""
-    data = compute_kinematics(model, q)
+    data = compute_kinematics(model, q, world=False)
     crba_kernel(model.tree, data)
     return data.M.copy()
 
 
 def aba(model, q, qd, tau):
     """Forward dynamics q̈ = M^-1 (τ - C(q, q̇)) with gravity, no contact, drives or limits."""
-    data = compute_kinematics(model, q, qd)
+    data = compute_kinematics(model, q, qd, world=False)
     qdd = np.zeros(model.nv)
     aba_kernel(model.tree, data, _vector(model, tau, model.nv, "tau"), qdd)
     return qdd
