@@ -134,3 +134,40 @@ def test_runs_without_the_jit():
     result = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-2000:]
     assert "ok" in result.stdout
+
+
+@pytest.mark.parametrize("shape", ["sphere", "capsule"])
+def test_spheres_and_capsules_rest_on_their_radius(shape):
+    builder = physics.ModelBuilder()
+    builder.add_root("ball", mass=1.0, inertia=np.eye(3) * 0.01, position=(0, 0, 0.3))
+    if shape == "sphere":
+        builder.add_sphere("ball", 0.1)
+    else:  # lying along x: both end caps touch
+        builder.add_capsule("ball", 0.1, 0.2, rotation=[[0, 0, 1], [0, 1, 0], [-1, 0, 0]])
+    model = builder.build()
+    scene = physics.make_scene(model, 1)
+    physics.step(model, scene, DT, 500)  # 2 s: fall 0.2 m, settle
+    assert scene.q[0, 2] == pytest.approx(0.1, abs=0.002)
+    assert np.max(np.abs(scene.v[0])) < 1e-3
+
+
+def test_body_servo_pulls_a_body_to_its_target():
+    model = box_model()
+    scene = physics.make_scene(model, 1)
+    scene.servo_body[0] = 0
+    scene.servo_target_position[0] = (0.0, 0.0, 0.5)  # lift the box 0.4 m off the ground
+    scene.servo_stiffness[0, 3:] = 2000.0
+    scene.servo_damping[0, 3:] = 200.0
+    physics.step(model, scene, DT, 750)
+    # A stiff spring under gravity settles m g / k below its target.
+    assert scene.q[0, 2] == pytest.approx(0.5 - 2.0 * 9.81 / 2000.0, abs=0.002)
+    assert scene.servo_wrench[0, 5] == pytest.approx(2.0 * 9.81, rel=0.02)
+
+
+def test_external_force_accelerates_a_floating_body():
+    model = box_model(gravity=(0.0, 0.0, 0.0))
+    scene = physics.make_scene(model, 1)
+    scene.q[0, 2] = 1.0  # well above the ground
+    scene.external_force[0, 0] = (4.0, 0.0, 0.0)  # N on a 2 kg box: 2 m/s²
+    physics.step(model, scene, DT, 250)
+    assert scene.v[0, 3] == pytest.approx(2.0 * 250 * DT, rel=1e-6)
