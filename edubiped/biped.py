@@ -11,7 +11,7 @@ Sign conventions of the joint angles (all 0 in the neutral, upright pose):
                    (left), the torso (standing up) leans toward -y (right).
   hip_*_yaw about z: > 0 turns the toes left.
 
-Proportions (1.80 m from sole to the top of the torso capsule, 60.4 kg; no arms, head mass in the torso):
+Proportions (1.72 m from sole to the top of the torso capsule, 60.4 kg; no arms, head mass in the torso):
 
 | body       | shape                          | mass kg | parent joint          |
 |------------|--------------------------------|---------|-----------------------|
@@ -109,7 +109,7 @@ def build(friction=1.1):
     builder.add_box("pelvis", pelvis_half)
 
     torso_radius, torso_half_length = 0.12, 0.19
-    torso_centre = (0.0, 0.0, 0.10 + torso_half_length + torso_radius)
+    torso_centre = (0.0, 0.0, 0.02 + torso_half_length + torso_radius)  # 2 cm above the waist joint
     _add(builder, "torso", "pelvis", [_joint("", "waist_pitch"), _joint("", "waist_roll")],
          position=(0.0, 0.0, pelvis_half[2]), mass=25.0,
          inertia=_cylinder_inertia(25.0, torso_radius, 2 * (torso_half_length + torso_radius)),
