@@ -138,12 +138,11 @@ def observation_table():
 
 
 @njit(cache=True)
-def _observe_copy(tree, q, v, bodies, joint_dofs, lower, upper, out, pose):
-    """Fill one agent's observation entries 0-92 (all but the history-based ones, filled in
+def _observe_copy(tree, data, q, v, bodies, joint_dofs, lower, upper, out, pose):
+    """Fill one agent's observation entries 0-106 (all but the history-based ones, filled in
     Python) and ``pose``: pelvis x, y, z, world velocity x, y, z, pelvis up z, torso up z,
     pelvis forward x."""
-    data = make_data(tree)
-    forward_kinematics_kernel(tree, data, q, v)
+    forward_kinematics_kernel(tree, data, q, v, True)
     pelvis, torso = bodies[0], bodies[1]
     Rp = data.R_world[pelvis]
     forward_x, forward_y = Rp[0, 0], Rp[1, 0]
@@ -211,8 +210,9 @@ def _observe_copy(tree, q, v, bodies, joint_dofs, lower, upper, out, pose):
 @njit(cache=True)
 def observe_kernel(tree, q, v, agents, bodies, joint_dofs, lower, upper, out, pose):
     """Observations of the given agents (a plain loop: a few µs each, not worth a parallel compile)."""
+    data = make_data(tree)  # one workspace, reused agent after agent
     for k in agents:
-        _observe_copy(tree, q[k], v[k], bodies, joint_dofs, lower, upper, out[k], pose[k])
+        _observe_copy(tree, data, q[k], v[k], bodies, joint_dofs, lower, upper, out[k], pose[k])
 
 
 # ---------------------------------------------------------------------------------------------
