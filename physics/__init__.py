@@ -11,7 +11,8 @@ stored (angular; linear), as in Featherstone's book; docs/notation.md lists ever
     physics.step(model, scene, dt, n_substeps)
 """
 from physics.dynamics import (
-    Data, aba, body_poses, compute_kinematics, crba, energy, make_data, momentum, rnea, shape_poses,
+    Data, aba, body_poses, compute_kinematics, crba, energy, make_data, momentum, point_jacobian,
+    point_velocity, rnea, shape_poses,
 )
 from physics.model import BOX, CAPSULE, FREE, REVOLUTE, SPHERE, Model, ModelBuilder, ModelError
 from physics.simulate import BLEW_UP, OK, Scene, make_scene, reset_copy, step
@@ -19,5 +20,6 @@ from physics.simulate import BLEW_UP, OK, Scene, make_scene, reset_copy, step
 __all__ = [
     "BLEW_UP", "BOX", "CAPSULE", "Data", "FREE", "Model", "ModelBuilder", "ModelError", "OK",
     "REVOLUTE", "SPHERE", "Scene", "aba", "body_poses", "compute_kinematics", "crba", "energy",
-    "make_data", "make_scene", "momentum", "reset_copy", "rnea", "shape_poses", "step",
+    "make_data", "make_scene", "momentum", "point_jacobian", "point_velocity", "reset_copy", "rnea",
+    "shape_poses", "step",
 ]

@@ -464,3 +464,32 @@ def shape_poses(model, q):
     R = np.einsum("sij,sjk->sik", R_body[t.shape_body], t.shape_rotation)
     p = p_body[t.shape_body] + np.einsum("sij,sj->si", R_body[t.shape_body], t.shape_position)
     return R, p
+
+
+def point_jacobian(model, q, body, point):
+    """J_p (3, nv): the world velocity of a point fixed to ``body`` is J_p q̇.
+
+    body: index or name; point: the point in the body's frame (m). Each column is the world
+    velocity of the point for a unit rate of one degree of freedom, ω_j × p + v_O,j (zero for the
+    DoFs that do not move the body). Example: for the root's linear DoFs (body-frame velocity) the
+    columns 3-5 are the root's rotation R (world from body).
+    """
+    from physics.contact import point_jacobian_row
+
+    body = model.body_index(body) if isinstance(body, str) else int(body)
+    if not 0 <= body < model.n_bodies:
+        raise ValueError(f"body index {body} out of range 0..{model.n_bodies - 1}")
+    data = compute_kinematics(model, q)
+    point = np.asarray(point, dtype=np.float64)
+    if point.shape != (3,):
+        raise ValueError(f"point must be 3 numbers (body frame, m), got shape {point.shape}")
+    world_point = data.p_world[body] + data.R_world[body] @ point
+    J = np.zeros((3, model.nv))
+    for axis in range(3):
+        point_jacobian_row(model.tree, data, body, world_point, np.eye(3)[axis], J[axis])
+    return J
+
+
+def point_velocity(model, q, qd, body, point):
+    """World velocity (m/s) of a point fixed to ``body`` (given in the body frame): J_p(q) q̇."""
+    return point_jacobian(model, q, body, point) @ _vector(model, qd, model.nv, "qd")

@@ -121,3 +121,26 @@ def test_momentum_conserved_without_gravity():
         drift.append(np.max(np.abs(physics.momentum(model, scene.q[0], scene.v[0]) - h0)))
     assert drift[1] < 0.35 * drift[0]
     assert drift[1] <= 5e-3 * np.max(np.abs(h0))
+
+
+def test_point_jacobian_matches_finite_differences(model):
+    """J_p q̇ equals the rate of the point's world position along a small step of the motion."""
+    rng = np.random.default_rng(9)
+    q, qd = random_state(model, rng)
+    body = model.n_bodies - 1
+    point = np.array([0.05, -0.02, 0.1])
+
+    def world_point(q):
+        R, p = physics.body_poses(model, q)
+        return p[body] + R[body] @ point
+
+    # Move q along q̇ for a tiny time h, integrating as the simulator does.
+    from physics.spatial import quaternion_integrate
+    h = 1e-6
+    q_next = q.copy()
+    R_root = physics.body_poses(model, q)[0][0]
+    q_next[0:3] += h * R_root @ qd[3:6]
+    quaternion_integrate(q[3:7], qd[0:3], h, q_next[3:7])
+    q_next[7:] += h * qd[6:]
+    numeric = (world_point(q_next) - world_point(q)) / h
+    assert np.allclose(physics.point_velocity(model, q, qd, body, point), numeric, rtol=1e-4, atol=1e-4)
