@@ -5,6 +5,7 @@ the same code path as a real training, in a second or two.
 """
 import json
 
+import numpy as np
 import pytest
 import torch
 from click.testing import CliRunner
@@ -106,7 +107,7 @@ def test_keyboard_interrupt_saves_and_resume_matches(tmp_path, monkeypatch):
         assert torch.equal(a["model"][key], b["model"][key]), key
     straight = [r["mean_return"] for r in read_metrics(tmp_path / "straight")]
     cut = [r["mean_return"] for r in read_metrics(tmp_path / "cut")]
-    assert straight == cut
+    np.testing.assert_array_equal(straight, cut)  # NaN (no episode ended yet) counts as equal
 
 
 def test_bad_config_is_a_one_line_usage_error(tmp_path):
