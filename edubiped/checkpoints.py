@@ -101,3 +101,21 @@ def load_policy(path_or_run, checkpoint="latest", results_dir="results", seed=0)
                 "env_steps": int(data.get("env_steps", 0)), "config": data["config"], "env": data.get("env"),
                 "path": str(path)}
     return TrainedPolicy(model, normalizer, metadata, seed=seed)
+
+
+#: What a shipped policy keeps of a training checkpoint: enough to act, nothing to resume from.
+POLICY_KEYS = ("format", "model", "normalizer", "obs_dim", "act_dim", "config", "skill", "env", "env_steps")
+
+
+def export_policy(path_or_run, out_path, checkpoint="best", results_dir="results"):
+    """Write the slim policy file of a run (weights and observation normaliser; no optimiser,
+    RNG or env state) atomically to ``out_path``; returns its size in bytes."""
+    data = load_checkpoint(find_checkpoint(path_or_run, checkpoint, results_dir))
+    atomic_torch_save({key: data[key] for key in POLICY_KEYS if key in data}, out_path)
+    return Path(out_path).stat().st_size
+
+
+def shipped_policy_path(skill):
+    """The policy shipped with the package for ``skill`` (edubiped/policies/<skill>.pt), or None."""
+    path = Path(__file__).resolve().parent / "policies" / f"{skill}.pt"
+    return path if path.is_file() else None

@@ -12,8 +12,9 @@ import click
 
 PLAY_HELP = """Watch a policy walk, live or recorded to a video.
 
-RUN is a run folder, run id or checkpoint .pt; without it a zero-action policy plays (the biped
-just stands and falls), so a fresh install can try: edubiped play --headless --record demo.mp4
+RUN is a run folder, run id or checkpoint .pt; without it the policy shipped for the skill plays
+(edubiped/policies/<skill>.pt), or, where none is shipped, the zero action (the ready stance), so a
+fresh install can try: edubiped play --headless --record demo.mp4
 
 \b
 Keys in the live viewer:
@@ -98,6 +99,13 @@ def register(main, bench):
         except ValueError:
             raise click.BadParameter(f"'{size}' is not WxH, e.g. 640x480", param_hint="--size") from None
 
+        if run is None:
+            from edubiped.checkpoints import shipped_policy_path
+
+            shipped = shipped_policy_path(skill or "walk")
+            if shipped is not None:
+                run = str(shipped)
+                click.echo(f"playing the shipped {skill or 'walk'} policy ({shipped.name})")
         policy = _load_policy(run) if run else None
         metadata = getattr(policy, "metadata", {}) if policy is not None else {}
         skill = skill or metadata.get("skill") or "walk"

@@ -1,5 +1,5 @@
 """Commands registered on the `edubiped` click group (see edubiped/cli.py):
-``train``, ``evaluate``, ``plot`` and ``bench train``. The work is done in ``edubiped.training``.
+``train``, ``evaluate``, ``export-policy``, ``plot`` and ``bench train``. The work is done in ``edubiped.training``.
 
 Errors that are the user's to fix (a bad config key, an existing run, a corrupt checkpoint) are
 one-line ``click`` errors, never tracebacks.
@@ -122,6 +122,20 @@ def register(main, bench):
                     click.echo(f"  {'reward: ' + name:<24} {_format_value(term)}")
             else:
                 click.echo(f"{key:<26} {_format_value(value)}")
+
+    @main.command("export-policy")
+    @click.argument("run")
+    @click.argument("out", type=click.Path(dir_okay=False))
+    @click.option("--checkpoint", default="best", show_default=True, help="latest, best or a .pt path.")
+    @click.option("--results-dir", default="results", show_default=True, type=click.Path(file_okay=False))
+    def export_policy_command(run, out, checkpoint, results_dir):
+        """Write a run's policy alone (weights and observation normaliser) to OUT, for sharing or
+        shipping (edubiped/policies/<skill>.pt is what `edubiped play` plays without a RUN)."""
+        from edubiped.checkpoints import export_policy
+
+        with _one_line_errors():
+            size = export_policy(run, out, checkpoint, results_dir)
+        click.echo(f"wrote {out} ({size / 1e6:.1f} MB)")
 
     @main.command()
     @click.argument("run")

@@ -147,6 +147,22 @@ def test_evaluate_plot_and_load_policy(tmp_path):
     assert action.shape == (2,) and abs(action).max() <= 1.0
 
 
+def test_export_policy_keeps_what_acting_needs_and_nothing_to_resume(tmp_path):
+    runner = CliRunner()
+    assert train(runner, tmp_path, "--run-id", "x", "--max-steps", "1024").exit_code == 0
+    out = tmp_path / "reach.pt"
+    result = runner.invoke(main, ["export-policy", "x", str(out), "--results-dir", str(tmp_path)])
+    assert result.exit_code == 0 and "wrote" in result.output, result.output
+    slim = load_checkpoint(out)
+    assert "optimizer" not in slim and "env_state" not in slim
+    assert out.stat().st_size < (tmp_path / "x" / "checkpoints" / "best.pt").stat().st_size
+    full, shipped = load_policy(tmp_path / "x", checkpoint="best"), load_policy(out)
+    obs = [0.1, 0.2, 0.0, 0.0]
+    assert np.array_equal(full.act(obs, deterministic=True), shipped.act(obs, deterministic=True))
+    missing = runner.invoke(main, ["export-policy", "nosuch", str(out), "--results-dir", str(tmp_path)])
+    assert missing.exit_code == 1 and "no run or checkpoint" in missing.output
+
+
 def test_corrupt_and_mismatched_checkpoints_are_one_line_errors(tmp_path):
     runner = CliRunner()
     assert train(runner, tmp_path, "--run-id", "c", "--max-steps", "512").exit_code == 0
