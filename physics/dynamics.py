@@ -168,6 +168,10 @@ def rnea_kernel(tree, data, qdd, tau):
             for k in range(nd):
                 s += tree.S[i, r, k] * qdd[vi + k]
             data.a[i, r] = s
+        if tree.mass[i] == 0.0:  # a massless link frame passes on only what is applied to it
+            for r in range(6):
+                data.f[i, r] = -data.f_ext[i, r]
+            continue
         mat6_vec(tree.inertia[i], data.a[i], data.f[i])
         mat6_vec(tree.inertia[i], data.v[i], Iv)
         cross_force(data.v[i], Iv, tmp)
@@ -272,6 +276,10 @@ def aba_kernel(tree, data, tau, qdd):
         for r in range(6):
             for k in range(6):
                 data.IA[i, r, k] = tree.inertia[i, r, k]
+        if tree.mass[i] == 0.0:  # a massless link frame: no inertia, no velocity-product force
+            for r in range(6):
+                data.pA[i, r] = -data.f_ext[i, r]
+            continue
         mat6_vec(tree.inertia[i], data.v[i], Iv)
         cross_force(data.v[i], Iv, data.pA[i])
         for r in range(6):
@@ -280,25 +288,30 @@ def aba_kernel(tree, data, tau, qdd):
     for i in range(tree.n_bodies - 1, -1, -1):
         vi, nd, p = tree.v_index[i], tree.n_dof[i], tree.parent[i]
         U, Dinv, u = data.U[i], data.D_inv[i], data.u[i]
-        for r in range(6):
-            for k in range(nd):
-                s = 0.0
-                for m in range(6):
-                    s += data.IA[i, r, m] * tree.S[i, m, k]
-                U[r, k] = s
-        for k in range(nd):
-            for m in range(nd):
-                s = 0.0
-                for r in range(6):
-                    s += tree.S[i, r, k] * U[r, m]
-                D[k, m] = s
-            s = tau[vi + k]
-            for r in range(6):
-                s -= tree.S[i, r, k] * data.pA[i, r]
-            u[k] = s
         if nd == 1:
-            Dinv[0, 0] = 1.0 / D[0, 0]
+            # Revolute: S = (axis; 0), so U = IA S uses IA's first three columns, d = Sᵀ U.
+            axis = tree.joint_axis[i]
+            for r in range(6):
+                U[r, 0] = data.IA[i, r, 0] * axis[0] + data.IA[i, r, 1] * axis[1] + data.IA[i, r, 2] * axis[2]
+            Dinv[0, 0] = 1.0 / (axis[0] * U[0, 0] + axis[1] * U[1, 0] + axis[2] * U[2, 0])
+            u[0] = tau[vi] - (axis[0] * data.pA[i, 0] + axis[1] * data.pA[i, 1] + axis[2] * data.pA[i, 2])
         else:
+            for r in range(6):
+                for k in range(nd):
+                    s = 0.0
+                    for m in range(6):
+                        s += data.IA[i, r, m] * tree.S[i, m, k]
+                    U[r, k] = s
+            for k in range(nd):
+                for m in range(nd):
+                    s = 0.0
+                    for r in range(6):
+                        s += tree.S[i, r, k] * U[r, m]
+                    D[k, m] = s
+                s = tau[vi + k]
+                for r in range(6):
+                    s -= tree.S[i, r, k] * data.pA[i, r]
+                u[k] = s
             _invert_small(D, nd, Dinv)
         if p < 0:
             continue
@@ -307,13 +320,20 @@ def aba_kernel(tree, data, tau, qdd):
             for m in range(nd):
                 s += Dinv[k, m] * u[m]
             Dinv_u[k] = s
-        for r in range(6):
-            for c in range(6):
-                s = data.IA[i, r, c]
-                for k in range(nd):
-                    for m in range(nd):
-                        s -= U[r, k] * Dinv[k, m] * U[c, m]
-                Ia[r, c] = s
+        if nd == 1:  # Ia = IA - U Uᵀ / d
+            inverse_d = Dinv[0, 0]
+            for r in range(6):
+                scaled = U[r, 0] * inverse_d
+                for c in range(6):
+                    Ia[r, c] = data.IA[i, r, c] - scaled * U[c, 0]
+        else:
+            for r in range(6):
+                for c in range(6):
+                    s = data.IA[i, r, c]
+                    for k in range(nd):
+                        for m in range(nd):
+                            s -= U[r, k] * Dinv[k, m] * U[c, m]
+                    Ia[r, c] = s
         mat6_vec(Ia, data.c[i], pa)
         for r in range(6):
             s = pa[r] + data.pA[i, r]
