@@ -308,7 +308,6 @@ class BipedVecEnv:
 
     def _reset_agent(self, k):
         rng = self._rngs[k]
-        tree = self.model.tree
         noise = self.config["reset_noise"]
         q = self._stand_q.copy()
         v = np.zeros(self.model.nv)

@@ -9,7 +9,7 @@ so that a falling body stops exactly at the surface instead of bouncing off it.
 import numpy as np
 from numba import njit
 
-from physics.model import BOX, CAPSULE, SPHERE
+from physics.model import CAPSULE, SPHERE
 
 
 @njit(cache=True)

@@ -10,7 +10,7 @@ from click.testing import CliRunner
 import physics
 from edubiped.biped import build
 from edubiped.cli import main
-from edubiped.mjcf import rotation_to_quaternion, to_mjcf, write_mjcf
+from edubiped.mjcf import rotation_to_quaternion, to_mjcf
 from physics.spatial import quaternion_to_rotation, skew
 
 
