@@ -126,6 +126,18 @@ OBSERVATION_LAYOUT = [
 OBSERVATION_SIZE = sum(size for _, size, _, _, _ in OBSERVATION_LAYOUT)
 
 
+def _observation_slices():
+    slices, start = {}, 0
+    for name, size, _, _, _ in OBSERVATION_LAYOUT:
+        slices[name] = slice(start, start + size)
+        start += size
+    return slices
+
+
+#: Where each named part of the observation lies, e.g. ``obs[OBSERVATION_SLICES["joint_velocity"]]``.
+OBSERVATION_SLICES = _observation_slices()
+
+
 def observation_table():
     """The observation layout as a Markdown table (docs/environment.md holds a copy; a test checks)."""
     rows = ["| index | name | meaning | frame | units |", "|---|---|---|---|---|"]
@@ -347,10 +359,9 @@ class BipedVecEnv:
         span = np.maximum(steps, 1)[:, None] * self.control_dt
         oldest = self._history[np.arange(self.num_envs), self._window - steps]
         average = (self._history[:, -1] - oldest) / span
-        base = OBSERVATION_SIZE - 11
-        self._obs[:, base:base + 2] = average
-        self._obs[:, base + 2] = self._target
-        self._obs[:, base + 3:] = scene.body_contact[:, self._bodies]
+        self._obs[:, OBSERVATION_SLICES["average_velocity"]] = average
+        self._obs[:, OBSERVATION_SLICES["target_velocity"].start] = self._target
+        self._obs[:, OBSERVATION_SLICES["ground_contact"]] = scene.body_contact[:, self._bodies]
         return average
 
     # -- step -----------------------------------------------------------------------------------
@@ -398,7 +409,8 @@ class BipedVecEnv:
             average_velocity=average, target_velocity=self._target, pelvis_up=pose[:, 6],
             torso_up=pose[:, 7], pelvis_forward=pose[:, 8], pelvis_height=pose[:, 2],
             pelvis_lateral=pose[:, 1], feet_contact=feet, touchdown_alternates=alternates,
-            hip_pitch_velocity=self._obs[:, 93 + self._hip_pitch].astype(np.float64), actions=actions,
+            hip_pitch_velocity=self._obs[:, OBSERVATION_SLICES["joint_velocity"].start + self._hip_pitch].astype(np.float64),
+            actions=actions,
             time_alive=self._steps * self.control_dt, terminated=fell,
             height_threshold=config["height_threshold"],
             episode_seconds=config["episode_steps"] * self.control_dt)

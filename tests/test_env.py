@@ -204,3 +204,23 @@ def test_rgb_array_frames_show_the_biped():
         env.step(np.ones(14))
     assert np.mean(np.any(env.render() != first, axis=2)) > 0.001  # the biped moved
     env.close()
+
+
+def test_observation_entries_mean_what_the_table_says():
+    from edubiped.env import OBSERVATION_SLICES as part
+
+    env = BipedEnv(config={"target_velocity": 0.7, "reset_noise": 0.0})
+    obs, info = env.reset(seed=0)
+    for _ in range(5):
+        obs, _, _, _, info = env.step(np.zeros(14))
+    assert obs[part["pelvis_height"]][0] == pytest.approx(info["pelvis_position"][2], abs=1e-6)
+    assert obs[part["pelvis_lateral"]][0] == pytest.approx(info["pelvis_position"][1], abs=1e-6)
+    assert np.allclose(obs[part["heading"]], [1.0, 0.0], atol=1e-3)
+    assert np.allclose(obs[part["pelvis_gravity"]], [0.0, 0.0, -1.0], atol=0.05)
+    assert np.allclose(obs[part["torso_gravity"]], [0.0, 0.0, -1.0], atol=0.05)
+    feet = obs[part["body_position"]].reshape(7, 3)[[3, 6]]  # foot_left, foot_right
+    assert np.all(feet[:, 2] < -0.8) and feet[0, 1] > 0 > feet[1, 1]  # below the pelvis, left is +y
+    assert np.all(np.abs(obs[part["joint_rotation"]]) <= 1.0)
+    assert obs[part["target_velocity"]][0] == pytest.approx(0.7)
+    contact = obs[part["ground_contact"]]
+    assert list(contact) == [0, 0, 0, 0, 1, 0, 0, 1]  # only the feet (pelvis first, table order)
