@@ -224,3 +224,22 @@ def test_observation_entries_mean_what_the_table_says():
     assert obs[part["target_velocity"]][0] == pytest.approx(0.7)
     contact = obs[part["ground_contact"]]
     assert list(contact) == [0, 0, 0, 0, 1, 0, 0, 1]  # only the feet (pelvis first, table order)
+
+
+def test_the_shipped_walk_policy_walks():
+    """The policy in edubiped/policies/walk.pt keeps walking on today's physics (a regression test:
+    a change to the solver, the biped or the observation that breaks it fails here)."""
+    from edubiped.checkpoints import load_policy, shipped_policy_path
+
+    path = shipped_policy_path("walk")
+    assert path is not None, "edubiped/policies/walk.pt is missing"
+    policy = load_policy(str(path))
+    env = BipedEnv(skill="walk")
+    obs, info = env.reset(seed=0)
+    start = info["pelvis_position"].copy()
+    steps = int(round(10.0 / env.control_dt))
+    for _ in range(steps):
+        obs, _, terminated, truncated, info = env.step(policy.act(obs, deterministic=True))
+        assert not terminated, f"fell after {info['time']:.1f} s"
+    speed = (info["pelvis_position"][0] - start[0]) / (steps * env.control_dt)
+    assert speed > 0.5
