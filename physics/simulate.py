@@ -382,29 +382,25 @@ def substep_kernel(tree, data, solver, scene, k, dt):
     normal = np.array([0.0, 0.0, 1.0])
     tangent_x = np.array([1.0, 0.0, 0.0])
     tangent_y = np.array([0.0, 1.0, 0.0])
-    for s in range(tree.shape_type.shape[0]):
-        body = tree.shape_body[s]
-        n_points = tree.n_slots - tree.shape_slot[s] if s == tree.shape_type.shape[0] - 1 \
-            else tree.shape_slot[s + 1] - tree.shape_slot[s]
-        for j in range(n_points):
-            slot = tree.shape_slot[s] + j
-            if not solver.active[slot]:
-                scene.contact_impulse[k, slot, 0] = 0.0
-                scene.contact_impulse[k, slot, 1] = 0.0
-                scene.contact_impulse[k, slot, 2] = 0.0
-                continue
-            gap = solver.distance[slot]
-            # Approach at most by the gap in one step; push a penetration out a fraction erp per step.
-            if gap >= 0.0:
-                bias = -gap / dt
-            else:
-                bias = tree.contact_erp * max(-gap - tree.contact_slop, 0.0) / dt
-            point_jacobian_row(tree, data, body, solver.point[slot], normal, solver.J[n_rows])
-            n_rows = _add_row(solver, n_rows, slot, ROW_CONTACT, bias)
-            point_jacobian_row(tree, data, body, solver.point[slot], tangent_x, solver.J[n_rows])
-            n_rows = _add_row(solver, n_rows, slot, ROW_CONTACT, 0.0)
-            point_jacobian_row(tree, data, body, solver.point[slot], tangent_y, solver.J[n_rows])
-            n_rows = _add_row(solver, n_rows, slot, ROW_CONTACT, 0.0)
+    for slot in range(tree.n_slots):
+        if not solver.active[slot]:
+            scene.contact_impulse[k, slot, 0] = 0.0
+            scene.contact_impulse[k, slot, 1] = 0.0
+            scene.contact_impulse[k, slot, 2] = 0.0
+            continue
+        body = tree.slot_body[slot]
+        gap = solver.distance[slot]
+        # Approach at most by the gap in one step; push a penetration out a fraction erp per step.
+        if gap >= 0.0:
+            bias = -gap / dt
+        else:
+            bias = tree.contact_erp * max(-gap - tree.contact_slop, 0.0) / dt
+        point_jacobian_row(tree, data, body, solver.point[slot], normal, solver.J[n_rows])
+        n_rows = _add_row(solver, n_rows, slot, ROW_CONTACT, bias)
+        point_jacobian_row(tree, data, body, solver.point[slot], tangent_x, solver.J[n_rows])
+        n_rows = _add_row(solver, n_rows, slot, ROW_CONTACT, 0.0)
+        point_jacobian_row(tree, data, body, solver.point[slot], tangent_y, solver.J[n_rows])
+        n_rows = _add_row(solver, n_rows, slot, ROW_CONTACT, 0.0)
     n_contact_rows = n_rows
     limit_margin = 0.02  # rad: rows are made this close to a limit (speculative, as for contacts)
     for j in range(6 if tree.joint_type[0] == FREE else 0, nv):
@@ -420,8 +416,8 @@ def substep_kernel(tree, data, solver, scene, k, dt):
             solver.J[n_rows, j] = 1.0 if side == 0 else -1.0
             n_rows = _add_row(solver, n_rows, j, ROW_LOWER + side, bias)
     _finish_rows(tree, solver, n_rows)
-    # Warm start from last sub-step's impulses: q̇ = q̇* + M̃⁻¹ Jᵀ λ₀. The solve works on its own
-    # array (not the scene's), which lets the compiler keep it out of the scene's memory.
+    # Warm start from last sub-step's impulses: q̇ = q̇* + M̃⁻¹ Jᵀ λ₀ (the solve works on its own
+    # velocity array and writes the result into the scene at the end).
     velocity = solver.velocity
     for c in range(nv):
         solver.work[c] = 0.0
@@ -489,10 +485,7 @@ def substep_kernel(tree, data, solver, scene, k, dt):
         scene.contact_force[k, slot, 0] = solver.impulse[r0 + 1] / dt
         scene.contact_force[k, slot, 1] = solver.impulse[r0 + 2] / dt
         if solver.impulse[r0] > 0.0:
-            for s in range(tree.shape_type.shape[0]):
-                last = tree.n_slots if s == tree.shape_type.shape[0] - 1 else tree.shape_slot[s + 1]
-                if tree.shape_slot[s] <= slot < last:
-                    scene.body_contact[k, tree.shape_body[s]] = True
+            scene.body_contact[k, tree.slot_body[slot]] = True
     # 5. Positions from the new velocities.
     for i in range(tree.n_bodies):
         qi, vi = tree.q_index[i], tree.v_index[i]
