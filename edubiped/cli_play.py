@@ -110,11 +110,15 @@ def register(main, bench):
         metadata = getattr(policy, "metadata", {}) if policy is not None else {}
         skill = skill or metadata.get("skill") or "walk"
         make_env = _env_factory(skill, metadata)
+        probe_env = make_env(None)
         if policy is None:
-            probe_env = make_env(None)
             policy = ZeroPolicy(probe_env.action_space)
-            if hasattr(probe_env, "close"):
-                probe_env.close()
+        elif "obs_dim" in metadata and metadata["obs_dim"] != probe_env.observation_space.shape[0]:
+            raise click.ClickException(
+                f"{run} expects observations of size {metadata['obs_dim']}, but the {skill} env gives "
+                f"{probe_env.observation_space.shape[0]}: it was trained on another version of the env")
+        if hasattr(probe_env, "close"):
+            probe_env.close()
 
         from edubiped.render.player import play
 

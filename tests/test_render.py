@@ -314,6 +314,7 @@ def test_cli_records_a_demo_without_a_run(gl, tmp_path, monkeypatch):
             self.skill = skill
 
     monkeypatch.setitem(sys.modules, "edubiped.env", types.SimpleNamespace(BipedEnv=FakeBipedEnv))
+    monkeypatch.setattr("edubiped.checkpoints.shipped_policy_path", lambda skill: None)  # no shipped policy
     path = tmp_path / "demo.mp4"
     result = CliRunner().invoke(main, ["play", "--headless", "--record", str(path), "--seconds", "1",
                                        "--size", "320x240"])
