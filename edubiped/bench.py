@@ -74,9 +74,7 @@ def time_physics(model, n_copies, seconds=1.0, substeps=6, repeats=3):
 
 
 def _stance(model):
-    from edubiped.env import BipedVecEnv
-
-    return BipedVecEnv(1)._stand_q
+    return biped.ready_stance(model)
 
 
 def time_aba(model, calls=20000, repeats=5):

@@ -29,6 +29,8 @@ stance of a = 0 slowly sits down backwards and falls after 3 s; at 1.5x it stand
 """
 import numpy as np
 
+import physics
+from physics.contact import ground_contacts_kernel
 from physics.model import ModelBuilder
 
 THIGH_LENGTH = 0.42
@@ -144,3 +146,17 @@ def action_ranges(model):
         low.append(lo)
         high.append(hi)
     return np.array(low), np.array(high)
+
+
+def ready_stance(model, clearance=1e-4):
+    """q of the ready stance (every drive at the middle of its action range, what a = 0 asks for),
+    standing upright with the lowest sole corner ``clearance`` metres above the ground."""
+    low, high = action_ranges(model)
+    tree = model.tree
+    q = model.neutral_configuration()
+    q[tree.q_index[tree.dof_body[tree.actuated_dof]]] = 0.5 * (low + high)
+    point, distance = np.zeros((tree.n_slots, 3)), np.zeros(tree.n_slots)
+    ground_contacts_kernel(tree, physics.compute_kinematics(model, q), point, distance,
+                           np.zeros(tree.n_slots, np.bool_))
+    q[2] -= distance.min() - clearance
+    return q

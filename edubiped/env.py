@@ -18,7 +18,6 @@ from numba import njit
 
 import physics
 from edubiped import biped, rewards
-from physics.contact import ground_contacts_kernel
 from physics.dynamics import forward_kinematics_kernel, make_data
 
 # ---------------------------------------------------------------------------------------------
@@ -280,22 +279,10 @@ class BipedVecEnv:
         self._pose = np.zeros((n, 9))
         self._rngs = [np.random.default_rng(i) for i in range(n)]
         self._all_agents = np.arange(n)
-        self._stand_q = self._ready_stance()
+        self._stand_q = biped.ready_stance(self.model)
         self._joint_q = tree.q_index[tree.dof_body[self._joint_dofs]]
 
     # -- state ----------------------------------------------------------------------------------
-    def _ready_stance(self):
-        """The pose of a = 0 (the middle of every action range), soles resting on the ground."""
-        q = self.model.neutral_configuration()
-        middle = 0.5 * (self.action_low + self.action_high)
-        for u, dof in enumerate(self._joint_dofs):
-            q[self.model.tree.q_index[self.model.tree.dof_body[dof]]] = middle[u]
-        tree = self.model.tree
-        point, distance = np.zeros((tree.n_slots, 3)), np.zeros(tree.n_slots)
-        ground_contacts_kernel(tree, physics.compute_kinematics(self.model, q), point, distance,
-                               np.zeros(tree.n_slots, np.bool_))
-        q[2] -= distance.min() - 1e-4  # lowest sole corner 0.1 mm above the ground
-        return q
 
     _STATE_ARRAYS = ("_history", "_steps", "_return", "_target", "_last_touchdown", "_feet_before",
                      "_push_left", "_next_push", "_obs", "_pose")
