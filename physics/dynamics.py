@@ -66,7 +66,7 @@ def _world_pose(data, i, p, E_up, r_up):
 
 
 @njit(cache=True)
-def forward_kinematics_kernel(tree, data, q, qd, world=True):
+def forward_kinematics_kernel(tree, data, q, qd, world):
     """Joint transforms, body poses and velocities (Featherstone §4.4 and spatial_v2's ``jcalc``).
 
     For each body i with parent λ(i):

@@ -344,7 +344,7 @@ def substep_kernel(tree, data, solver, scene, k, dt):
     nv = tree.nv
     q = scene.q[k]
     v = scene.v[k]
-    forward_kinematics_kernel(tree, data, q, v)
+    forward_kinematics_kernel(tree, data, q, v, True)
     _apply_body_forces(tree, data, scene, k)
     # 1. C(q, q̇) with gravity and external forces, and M(q).
     for c in range(nv):
