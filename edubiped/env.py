@@ -404,9 +404,10 @@ class BipedVecEnv:
         reward, terms = rewards.compute(config["reward"], state)
         # A blown-up simulation is reset and never shown to the learner: zero reward, truncated
         # (not the agent's fault), and its last good observation as the final one.
-        reward[unstable] = 0.0
-        for value in terms.values():
-            value[unstable] = 0.0
+        if unstable.any():
+            reward[unstable] = 0.0
+            for value in terms.values():
+                value[unstable] = 0.0
         truncated = unstable | ((self._steps >= config["episode_steps"]) & ~fell)
         terminated = fell
         self._return += reward
