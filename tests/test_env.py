@@ -243,3 +243,18 @@ def test_the_shipped_walk_policy_walks():
         assert not terminated, f"fell after {info['time']:.1f} s"
     speed = (info["pelvis_position"][0] - start[0]) / (steps * env.control_dt)
     assert speed > 0.5
+
+
+def test_a_blown_up_simulation_is_reset_and_never_shown_as_nan():
+    env = BipedVecEnv(2)
+    env.reset(seed=0)
+    env.step(np.zeros((2, 14)))
+    env.scene.v[0, 0] = 1e6  # agent 0's pelvis spins absurdly fast: its physics blows up
+    obs, reward, terminated, truncated, info = env.step(np.zeros((2, 14)))
+    assert info["unstable"][0] and not info["unstable"][1]
+    assert truncated[0] and not terminated[0] and reward[0] == 0.0
+    assert info["_final_obs"][0] and np.all(np.isfinite(info["final_obs"][0]))
+    assert np.all(np.isfinite(obs)) and np.all(np.isfinite(reward))
+    assert all(value[0] == 0.0 for value in info["reward_terms"].values())
+    obs, reward, *_ = env.step(np.zeros((2, 14)))  # agent 0 carries on from a fresh reset
+    assert np.all(np.isfinite(obs)) and env.scene.status[0] == 0
