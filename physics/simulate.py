@@ -516,34 +516,30 @@ def _blew_up(tree, q, v):
 
 
 @njit(cache=True)
-def step_copy_kernel(tree, scene, k, dt, n_substeps):
-    """Advance copy k by n_substeps sub-steps, stopping at the first sign of a blow-up."""
+def step_kernel(tree, scene, dt, n_substeps, first, last):
+    """Advance copies first..last-1 by n_substeps sub-steps of dt, one after the other on one core;
+    a copy stops at the first sign of a blow-up. The workspaces are reused from copy to copy (every
+    sub-step overwrites what it reads)."""
     data = make_data(tree)
     solver = make_solver(tree)
-    for b in range(tree.n_bodies):
-        scene.body_contact[k, b] = False
-    for _ in range(n_substeps):
-        substep_kernel(tree, data, solver, scene, k, dt)
-        if _blew_up(tree, scene.q[k], scene.v[k]):
-            scene.status[k] = BLEW_UP
-            return
-
-
-@njit(cache=True)
-def step_kernel(tree, scene, dt, n_substeps):
-    """Advance every copy by n_substeps sub-steps of dt, one after the other, on one core."""
-    for k in range(scene.q.shape[0]):
-        if scene.status[k] == OK:
-            step_copy_kernel(tree, scene, k, dt, n_substeps)
+    for k in range(first, last):
+        if scene.status[k] != OK:
+            continue
+        for b in range(tree.n_bodies):
+            scene.body_contact[k, b] = False
+        for _ in range(n_substeps):
+            substep_kernel(tree, data, solver, scene, k, dt)
+            if _blew_up(tree, scene.q[k], scene.v[k]):
+                scene.status[k] = BLEW_UP
+                break
 
 
 @njit(cache=True, parallel=True)
 def step_parallel_kernel(tree, scene, dt, n_substeps):
-    """The same, the copies spread over numba's threads (prange). Compiled only when first used
-    with several copies: the parallel compile doubles the first run's compile time."""
+    """The same for every copy, the copies spread over numba's threads (prange). Compiled only when
+    first used with several copies: the parallel compile adds about 20 s to the first run."""
     for k in prange(scene.q.shape[0]):
-        if scene.status[k] == OK:
-            step_copy_kernel(tree, scene, k, dt, n_substeps)
+        step_kernel(tree, scene, dt, n_substeps, k, k + 1)
 
 
 def step(model, scene, dt=None, n_substeps=1):
@@ -558,7 +554,7 @@ def step(model, scene, dt=None, n_substeps=1):
     if int(n_substeps) < 1:
         raise ValueError(f"n_substeps must be >= 1, got {n_substeps}")
     if scene.q.shape[0] == 1 or numba.get_num_threads() == 1:
-        step_kernel(model.tree, scene, dt, int(n_substeps))
+        step_kernel(model.tree, scene, dt, int(n_substeps), 0, scene.q.shape[0])
     else:
         step_parallel_kernel(model.tree, scene, dt, int(n_substeps))
     return scene.status
