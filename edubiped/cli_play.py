@@ -106,7 +106,12 @@ def register(main, bench):
             if shipped is not None:
                 run = str(shipped)
                 click.echo(f"playing the shipped {skill or 'walk'} policy ({shipped.name})")
-        policy = _load_policy(run) if run else None
+        from edubiped.checkpoints import CheckpointError
+
+        try:
+            policy = _load_policy(run) if run else None
+        except CheckpointError as error:
+            raise click.ClickException(str(error)) from None
         metadata = getattr(policy, "metadata", {}) if policy is not None else {}
         skill = skill or metadata.get("skill") or "walk"
         make_env = _env_factory(skill, metadata)

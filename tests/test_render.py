@@ -330,3 +330,14 @@ def test_missing_pyvista_or_imageio_is_one_line(monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)
     with pytest.raises(RenderUnavailable, match="imageio_ffmpeg"):
         Recorder(tmp_path / "clip.mp4")
+
+
+def test_play_with_a_missing_run_is_one_line(tmp_path):
+    from click.testing import CliRunner
+
+    from edubiped.cli import main
+
+    result = CliRunner().invoke(main, ["play", str(tmp_path / "nosuchrun"), "--headless", "--record",
+                                       str(tmp_path / "x.mp4")])
+    assert result.exit_code == 1 and "no run or checkpoint" in result.output
+    assert "Traceback" not in result.output
