@@ -428,23 +428,23 @@ class BipedVecEnv:
         return self._obs.copy(), reward.astype(np.float32), terminated, truncated, info
 
     def _apply_pushes(self):
+        """Count down the pushes under way (ending them) and the waits for the next random push."""
         force = self.config["push_force"]
         if force == 0.0 and not self._push_left.any():
             return  # the common case: no pushes configured and none under way
-        scene = self.scene
         dt = self.control_dt
-        for k in range(self.num_envs):
-            if self._push_left[k] > 0.0:
-                self._push_left[k] -= dt
-                if self._push_left[k] <= 0.0:
-                    scene.external_force[k, self._pelvis] = 0.0
-            elif force > 0.0:
-                self._next_push[k] -= dt
-                if self._next_push[k] <= 0.0:
-                    rng = self._rngs[k]
-                    angle = rng.uniform(0.0, 2.0 * np.pi)
-                    self.push(k, (force * np.cos(angle), force * np.sin(angle), 0.0), self.config["push_duration"])
-                    self._next_push[k] = rng.exponential(self.config["push_interval"])
+        pushing = self._push_left > 0.0
+        self._push_left[pushing] -= dt
+        ended = pushing & (self._push_left <= 0.0)
+        self.scene.external_force[ended, self._pelvis] = 0.0
+        if force > 0.0:
+            waiting = ~pushing
+            self._next_push[waiting] -= dt
+            for k in np.nonzero(waiting & (self._next_push <= 0.0))[0]:  # rare: one agent now and then
+                rng = self._rngs[k]
+                angle = rng.uniform(0.0, 2.0 * np.pi)
+                self.push(k, (force * np.cos(angle), force * np.sin(angle), 0.0), self.config["push_duration"])
+                self._next_push[k] = rng.exponential(self.config["push_interval"])
 
     def push(self, agent, force, duration=0.2):
         """Push agent's pelvis with a world-frame ``force`` (N, 3 values) for ``duration`` s."""
