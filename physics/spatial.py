@@ -216,14 +216,6 @@ def quaternion_to_rotation_into(quat, R):
 
 
 @njit(cache=True)
-def rotation_about_axis(axis, angle):
-    """The world-from-body rotation for a turn of ``angle`` about ``axis``, as a new 3x3 array."""
-    R = np.empty((3, 3))
-    rotation_about_axis_into(axis, angle, R)
-    return R
-
-
-@njit(cache=True)
 def quaternion_to_rotation(quat):
     """The world-from-body rotation of a unit quaternion (w, x, y, z), as a new 3x3 array."""
     R = np.empty((3, 3))
