@@ -1,0 +1,57 @@
+"""Exercise 2.5: stable_pd_torque against physics.reference.stable_pd_torque, saturation and stability."""
+import numpy as np
+import pytest
+
+from edubiped.grading.check import check, close
+from physics import reference
+
+EXERCISE = "2.5"
+
+
+def _pair(got, what):
+    check(isinstance(got, (tuple, list)) and len(got) == 2,
+          f"{what}: stable_pd_torque must return (tau, implicit), got {type(got).__name__}")
+    return got
+
+
+@pytest.mark.points(1)
+def test_example(student):
+    """two drives, the second saturated: τ = (10, 20) N m, implicit = (0.11, 0) kg m²"""
+    args = (100.0, 10.0, 0.0, 0.0, np.array([0.1, 0.5]), 0.01, 20.0)
+    tau, implicit = _pair(student.stable_pd_torque(*args), "kp 100, kd 10, targets (0.1, 0.5), dt 0.01, max 20")
+    expected = reference.stable_pd_torque(*args)
+    close(tau, expected[0], "τ for kp 100, kd 10, q 0, q̇ 0, targets (0.1, 0.5) rad, dt 0.01 s, max 20 N m")
+    close(implicit, expected[1], "implicit term for the same drives")
+
+
+@pytest.mark.points(2)
+def test_random(student, rng):
+    """random gains, states, targets and bounds (some saturated, some unbounded)"""
+    n = 12
+    kp, kd = rng.uniform(10, 500, n), rng.uniform(0, 50, n)
+    q, qd, target = rng.normal(size=n), rng.normal(size=n) * 3, rng.normal(size=n)
+    max_torque = np.where(rng.random(n) < 0.3, 0.0, rng.uniform(5, 200, n))
+    expected = reference.stable_pd_torque(kp, kd, q, qd, target, 0.005, max_torque)
+    tau, implicit = _pair(student.stable_pd_torque(kp, kd, q, qd, target, 0.005, max_torque), "random drives")
+    close(tau, expected[0], f"τ of 12 random drives (max_torque = {np.round(max_torque, 1)})")
+    close(implicit, expected[1], "the implicit terms of 12 random drives")
+
+
+@pytest.mark.points(1)
+def test_unbounded(student):
+    """max_torque = 0 means no bound, however large the torque"""
+    tau, implicit = _pair(student.stable_pd_torque(1e4, 0.0, np.array([0.0]), np.array([0.0]), np.array([1.0]),
+                                                   0.01, np.array([0.0])), "max_torque 0")
+    close(tau, [1e4], "τ of kp 10⁴ toward 1 rad with max_torque = 0 (no bound)")
+    close(implicit, [1.0], "implicit term dt (kd + dt kp) = 0.01 (0 + 0.01 · 10⁴)")
+
+
+@pytest.mark.points(1)
+def test_stiff_drive_is_stable(student):
+    """a stiff drive (kp 10⁵) on a 0.25 kg m² hinge at dt = 10 ms settles at its target"""
+    q, qd = 0.0, 0.0
+    for _ in range(50):
+        tau, implicit = _pair(student.stable_pd_torque(1e5, 100.0, q, qd, 0.5, 0.01, 0.0), "stiff drive")
+        qd = qd + 0.01 * float(np.squeeze(tau)) / (0.25 + float(np.squeeze(implicit)))
+        q = q + 0.01 * qd
+    close(q, 0.5, "the hinge angle after 0.5 s of M̃ q̈ = τ, M̃ = 0.25 + implicit", atol=1e-3)

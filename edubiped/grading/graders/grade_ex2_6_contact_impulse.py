@@ -1,0 +1,78 @@
+"""Exercise 2.6: contact_impulse against physics.reference.contact_impulse; inside the cone; no pulling."""
+import numpy as np
+import pytest
+
+from edubiped.grading.check import check, close
+from physics import reference
+
+EXERCISE = "2.6"
+
+
+def _contact(rng, nv=5):
+    """Random rows J (3, nv), an SPD M̃, Y = M̃⁻¹ Jᵀ by rows and A = diag(J Yᵀ)."""
+    B = rng.normal(size=(nv, nv))
+    M = B @ B.T + nv * np.eye(nv)
+    J = rng.normal(size=(3, nv))
+    Y = np.linalg.solve(M, J.T).T
+    return J, Y, np.sum(J * Y, axis=1) * (1.0 + 1e-6) + 1e-12
+
+
+def _pair(got):
+    check(isinstance(got, (tuple, list)) and len(got) == 2,
+          f"contact_impulse must return (lam, qd), got {type(got).__name__}")
+    return got
+
+
+@pytest.mark.points(1)
+def test_sliding_point(student):
+    """a 1 kg point sinking at 1 m/s and sliding at 3 m/s stops in z, friction saturated"""
+    args = (np.zeros(3), np.eye(3), np.eye(3), np.ones(3), 0.0, np.array([-1.0, 3.0, 0.0]), 0.5)
+    lam, qd = _pair(student.contact_impulse(*args))
+    expected = reference.contact_impulse(*args)
+    close(lam, expected[0], "λ for the sliding point (μ = 0.5)")
+    close(qd, expected[1], "q̇ after the sliding point's update")
+
+
+@pytest.mark.points(3)
+def test_random(student, rng):
+    """random contacts, warm starts, velocities and friction against the reference"""
+    for n in range(10):
+        J, Y, A = _contact(rng)
+        lam0 = np.array([rng.uniform(0, 2), *rng.normal(size=2) * 0.3])
+        qd, b_n, mu = rng.normal(size=5), rng.normal() * 0.1, rng.uniform(0.2, 1.5)
+        expected = reference.contact_impulse(lam0, J, Y, A, b_n, qd, mu)
+        lam, qd_new = _pair(student.contact_impulse(lam0, J, Y, A, b_n, qd, mu))
+        what = f"random contact {n + 1} of 10 (μ = {mu:.2f}, b_n = {b_n:.3f}, warm start λ = {np.round(lam0, 3)})"
+        close(lam, expected[0], f"λ, {what}")
+        close(qd_new, expected[1], f"q̇, {what}")
+
+
+@pytest.mark.points(1)
+def test_inside_cone(student, rng):
+    """the impulse stays in the friction cone: λ_n ≥ 0 and |λ_t| ≤ μ λ_n"""
+    for n in range(10):
+        J, Y, A = _contact(rng)
+        mu = rng.uniform(0.1, 1.0)
+        lam, _ = _pair(student.contact_impulse(np.zeros(3), J, Y, A, 0.0, rng.normal(size=5) * 3, mu))
+        lam = np.asarray(lam, dtype=float)
+        check(lam[0] >= 0.0, f"λ_n = {lam[0]:.4g} < 0: a contact pushes, never pulls (random contact {n + 1})")
+        tangent = np.linalg.norm(lam[1:])
+        check(tangent <= mu * lam[0] * (1 + 1e-9) + 1e-12,
+              f"|λ_t| = {tangent:.4g} > μ λ_n = {mu * lam[0]:.4g}: outside the friction cone (random contact {n + 1})")
+
+
+@pytest.mark.points(1)
+def test_separating(student):
+    """a point moving away from the ground gets no impulse and keeps its velocity"""
+    qd = np.array([1.0, 3.0, -2.0])
+    lam, qd_new = _pair(student.contact_impulse(np.zeros(3), np.eye(3), np.eye(3), np.ones(3), 0.0, qd, 0.8))
+    close(lam, np.zeros(3), "λ of a point leaving the ground at 1 m/s")
+    close(qd_new, qd, "q̇ of a point leaving the ground (unchanged)")
+
+
+@pytest.mark.points(1)
+def test_sticks(student):
+    """with enough friction a sliding point stops sliding"""
+    lam, qd_new = _pair(student.contact_impulse(np.zeros(3), np.eye(3), np.eye(3), np.ones(3), 0.0,
+                                                np.array([-2.0, 0.3, -0.4]), 1.0))
+    close(qd_new, np.zeros(3), "q̇ of a point sinking at 2 m/s sliding at 0.5 m/s, μ = 1 (sticks)")
