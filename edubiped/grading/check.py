@@ -108,8 +108,15 @@ class StudentFunctions:
             raise GradeFailure(f"{self.path.name} has no function {name!r}: keep the name the exercise gives")
         return lambda *args, **kwargs: self.call(name, target, *args, **kwargs)
 
-    def call(self, name, target, *args, **kwargs):
-        args, kwargs = copy.deepcopy(args), copy.deepcopy(kwargs)
+    def uncopied(self, name):
+        """The student's function ``name`` called on the inputs themselves, not copies (to follow a
+        gradient back to a tensor the grader holds)."""
+        getattr(self, name)  # a GradeFailure if the student has no such function
+        return lambda *args, **kwargs: self.call(name, getattr(self.module, name), *args, _copy=False, **kwargs)
+
+    def call(self, name, target, *args, _copy=True, **kwargs):
+        if _copy:
+            args, kwargs = copy.deepcopy(args), copy.deepcopy(kwargs)
         seen = []
         forbidden = self._forbidden
 
