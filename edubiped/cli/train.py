@@ -18,6 +18,29 @@ def _format_value(value):
     return str(value)
 
 
+def _train_summary(run_dir, trainer, progress):
+    """The lines `train` ends with: where the run is, what this call did, the headline returns."""
+    from edubiped.progress import format_seconds
+    from edubiped.rl.metrics import read_metrics
+
+    rows = read_metrics(run_dir)
+    last = rows[-1] if rows else {}
+    done_here = trainer.env_steps - progress.start_done
+    seconds = progress.elapsed()
+    lines = [f"done: {run_dir}",
+             f"  {trainer.env_steps:,} env steps ({done_here:,} in this call: {format_seconds(seconds)} "
+             f"wall clock, checkpoints and plots included)"]
+    if last:
+        best = trainer.best_return if math.isfinite(trainer.best_return) else float("nan")
+        lines.append(f"  mean return: last {_format_value(last.get('mean_return', float('nan')))}, "
+                     f"best {_format_value(best)} (checkpoints/best.pt); mean episode length "
+                     f"{_format_value(last.get('mean_length', float('nan')))}")
+    events = any(run_dir.glob("events.out.tfevents.*"))
+    lines.append(f"  curves: {run_dir / 'metrics.csv'}, {run_dir / 'plots'}/"
+                 + (f"; tensorboard --logdir {run_dir.parent}" if events else ""))
+    return lines
+
+
 def register(main, bench):
     """Add this module's commands to the top-level group ``main`` and the ``bench`` group."""
 
@@ -48,6 +71,7 @@ def register(main, bench):
         One trainer per run folder (results/RUN_ID/.lock). Ctrl-C or SIGTERM saves the last
         completed update and exits with 130 or 143; --resume continues exactly.
         """
+        from edubiped.progress import Progress
         from edubiped.rl.runlock import RunLock
         from edubiped.rl.training import EXIT_CODES, load_run_config, prepare_run_dir, run_dir_path, train_run
 
@@ -74,10 +98,13 @@ def register(main, bench):
                                                         ("--num-agents", num_agents), ("--device", device)) if value]
                     if ignored:
                         click.echo(f"note: resuming uses {run_dir / 'config.toml'}; ignored {', '.join(ignored)}")
-                trainer = train_run(config, run_dir, resume=resume, initialize_from=initialize_from, echo=click.echo)
+                # a bar on a terminal, each update's line with the ETA otherwise (edubiped/progress.py)
+                with Progress(unit="steps", desc=run_id) as progress:
+                    trainer = train_run(config, run_dir, resume=resume, initialize_from=initialize_from,
+                                        echo=progress.write, progress=progress)
         if trainer.interrupted:
             raise SystemExit(EXIT_CODES[trainer.interrupted])
-        click.echo(f"done: {run_dir}")
+        progress.close(_train_summary(run_dir, trainer, progress))
 
     @main.command()
     @click.argument("run")
@@ -90,17 +117,22 @@ def register(main, bench):
     @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
     def evaluate(run, episodes, seed, checkpoint, num_agents, stochastic, results_dir, as_json):
         """Evaluate a trained run: forward speed, distance, falls, episode length, reward terms."""
+        from edubiped.progress import Progress, format_seconds
         from edubiped.rl.training import evaluate_run
 
         run_dir = find_run_dir(run, results_dir)
-        with one_line_errors():
+        # On a terminal a bar on stderr; otherwise a status line every 30 s (none with --json: stdout
+        # and stderr stay machine-readable).
+        with one_line_errors(), Progress(unit="episodes", desc="evaluate", unit_scale=False,
+                                         plain_every=None if as_json else 30.0) as progress:
             result = evaluate_run(run_dir, episodes=episodes, seed=seed, checkpoint=checkpoint,
-                                  num_agents=num_agents, deterministic=not stochastic)
+                                  num_agents=num_agents, deterministic=not stochastic, progress=progress)
         if as_json:
             clean = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in result.items()}
             click.echo(json.dumps(clean))
             return
-        click.echo("unassisted (no Balance Assistant), as the policy acts alone")
+        click.echo(f"{result['episodes']} episodes in {format_seconds(progress.elapsed())}, "
+                   "unassisted (no Balance Assistant), as the policy acts alone")
         for key, value in result.items():
             if key == "assisted":
                 continue
@@ -116,12 +148,28 @@ def register(main, bench):
     @click.option("--checkpoint", default="best", show_default=True, help="latest, best or a .pt path.")
     @click.option("--results-dir", default="results", show_default=True, type=click.Path(file_okay=False))
     def export_policy_command(run, out, checkpoint, results_dir):
-        """Write a run's policy alone (weights and observation normaliser) to OUT, for sharing or
-        shipping (edubiped/policies/<skill>.pt is what `edubiped play` plays without a RUN)."""
+        """Write a run's policy alone (weights and observation normaliser) to OUT, by its extension:
+
+        \b
+        OUT.pt (or .pth)  a torch file, for sharing or shipping (edubiped/policies/<skill>.pt is
+                          what `edubiped play` plays without a RUN)
+        OUT.onnx          an ONNX graph: raw observation in, deterministic action out, the
+                          normaliser folded in, for onnxruntime (needs the onnx extra)
+        """
+        from pathlib import Path
+
         from edubiped.rl.checkpoints import export_policy
 
+        suffix = Path(out).suffix.lower()
+        if suffix not in (".pt", ".pth", ".onnx"):
+            raise click.UsageError(f"OUT {out!r} must end in .pt or .pth (a torch file) or .onnx (ONNX)")
         with one_line_errors():
-            size = export_policy(run, out, checkpoint, results_dir)
+            if suffix == ".onnx":
+                from edubiped.rl.onnx_export import export_onnx
+
+                size = export_onnx(run, out, checkpoint, results_dir)
+            else:
+                size = export_policy(run, out, checkpoint, results_dir)
         click.echo(f"wrote {out} ({size / 1e6:.1f} MB)")
 
     @main.command()

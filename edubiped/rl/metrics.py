@@ -9,9 +9,10 @@ class MetricsLog:
     """Rows of numbers kept in memory and rewritten atomically to ``metrics.csv`` after each update
     (a few hundred rows: rewriting is cheap, and a new reward term can add a column at any time)."""
 
-    def __init__(self, path):
+    def __init__(self, path, mirror=None):
         self.path = Path(path)
         self.rows = []
+        self.mirror = mirror  # e.g. edubiped.rl.events.EventMirror: each appended row also goes there
 
     def load(self, keep_up_to_update=None):
         """Read an existing file; drop rows after ``keep_up_to_update`` (they were not checkpointed)."""
@@ -26,6 +27,12 @@ class MetricsLog:
     def append(self, row):
         self.rows.append(dict(row))
         self.write()
+        if self.mirror is not None:  # after the CSV, which stays the source of truth
+            self.mirror.add(row)
+
+    def close(self):
+        if self.mirror is not None:
+            self.mirror.close()
 
     def write(self):
         columns = []

@@ -30,6 +30,7 @@ from edubiped import config as config_module
 from edubiped.files import RESUME_HINT, atomic_write_text
 from edubiped.rl.checkpoints import (check_compatible, find_checkpoint, load_checkpoint, load_policy,
                                      save_checkpoint)
+from edubiped.rl.events import EventMirror
 from edubiped.rl.metrics import MetricsLog
 from edubiped.rl.ppo import PPOTrainer
 from edubiped.rl.runlock import LOCK_NAME
@@ -146,13 +147,15 @@ def prune_step_checkpoints(checkpoint_dir, keep):
 
 
 def train_run(config, run_dir, resume=False, initialize_from=None, echo=print, make_plots_at_end=True,
-              stop_after_updates=None, stop_at_env_steps=None):
+              stop_after_updates=None, stop_at_env_steps=None, progress=None):
     """Train with a resolved ``config`` into ``run_dir``; returns the trainer.
 
     ``resume``: continue from ``checkpoints/latest.pt`` (the config must be the run's own).
     ``initialize_from``: a run folder or ``.pt`` whose weights and normaliser start this run.
     ``stop_after_updates``: stop early after this many updates in this call (for tests).
     ``stop_at_env_steps``: stop once this many env steps are done (an experiment's evaluation point).
+    ``progress``: an ``edubiped.progress.Progress``; each update's line goes to it (with the ETA)
+    instead of ``echo``. Every metrics row is also written as TensorBoard events (``rl/events.py``).
     Ctrl-C or SIGTERM stops cleanly: the update under way is dropped, ``latest.pt`` holds the last
     completed one, and ``trainer.interrupted`` says which signal ("SIGINT", "SIGTERM"; else None).
     A file that cannot be written (a full disk) raises ``edubiped.files.WriteError`` in one line,
@@ -200,6 +203,10 @@ def train_run(config, run_dir, resume=False, initialize_from=None, echo=print, m
     updates_this_call = 0
     main_thread = threading.current_thread() is threading.main_thread()  # signals reach only the main thread
     previous_handler = signal.signal(signal.SIGTERM, _raise_terminated) if main_thread else None
+    metrics.mirror = EventMirror(run_dir, after_step=trainer.env_steps if resume else None, echo=echo)
+    if progress is not None:
+        goal = config["ppo"]["max_steps"]
+        progress.start(total=min(goal, stop_at_env_steps) if stop_at_env_steps else goal, done=trainer.env_steps)
     try:
         while not trainer.done():
             if stop_after_updates is not None and updates_this_call >= stop_after_updates:
@@ -230,7 +237,11 @@ def train_run(config, run_dir, resume=False, initialize_from=None, echo=print, m
             if trainer.env_steps // interval > steps_before // interval:
                 save(run_dir / "checkpoints" / f"step_{trainer.env_steps}.pt")
                 prune_step_checkpoints(run_dir / "checkpoints", config["run"]["keep_checkpoints"])
-            echo(progress_line(row, config["ppo"]["max_steps"]))
+            line = progress_line(row, config["ppo"]["max_steps"])
+            if progress is not None:
+                progress.update(trainer.env_steps, line)
+            else:
+                echo(line)
     except KeyboardInterrupt as stop:
         trainer.interrupted = "SIGTERM" if isinstance(stop, Terminated) else "SIGINT"
         if saved_update != trainer.updates:  # interrupted between the update and its save
@@ -243,6 +254,7 @@ def train_run(config, run_dir, resume=False, initialize_from=None, echo=print, m
         if main_thread:
             signal.signal(signal.SIGTERM, previous_handler)
         env.close()
+        metrics.close()
     if make_plots_at_end and metrics.rows:
         try:
             from edubiped.rl.plots import make_plots
@@ -270,8 +282,10 @@ def load_run_config(run_dir):
     return config_module.load_config(path)
 
 
-def evaluate_run(run_dir, episodes=10, seed=1, checkpoint="latest", num_agents=None, deterministic=True):
+def evaluate_run(run_dir, episodes=10, seed=1, checkpoint="latest", num_agents=None, deterministic=True,
+                 progress=None):
     """Run the policy for ``episodes`` episodes; return a dict of means (NaN where the env lacks a key).
+    ``progress`` (an ``edubiped.progress.Progress``) is told of every episode that ends.
 
     Forward speed is the mean of ``info["pelvis_velocity"][:, 0]`` over all steps; distance per episode
     is Σ v_x·dt using the env's ``control_dt`` (or ``dt``) if it has one; falls count episodes that
@@ -292,6 +306,8 @@ def evaluate_run(run_dir, episodes=10, seed=1, checkpoint="latest", num_agents=N
     returns, lengths, distances, fell_flags = [], [], [], []
     term_sums, speed_sum, step_count = {}, 0.0, 0
     max_steps = 1_000_000 // n + 1000  # a safety net for envs whose episodes never end
+    if progress is not None:
+        progress.start(total=episodes)
     for _ in range(max_steps):
         obs, reward, terminated, truncated, info = env.step(policy.act(obs, deterministic))
         step_count += n
@@ -310,6 +326,8 @@ def evaluate_run(run_dir, episodes=10, seed=1, checkpoint="latest", num_agents=N
                 fell_flags.append(bool(np.asarray(info["fell"])[i]) if "fell" in info else False)
                 known = dt is not None and "pelvis_velocity" in info
                 distances.append(float(distance[i]) if known else float("nan"))
+            if progress is not None:
+                progress.update(min(len(returns), episodes))
         distance[done] = 0.0
         if len(returns) >= episodes:
             break
