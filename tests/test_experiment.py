@@ -33,3 +33,21 @@ def test_a_tiny_experiment_runs_summarises_and_resumes(tmp_path):
 def test_an_unknown_experiment_is_a_usage_error():
     result = CliRunner().invoke(main, ["experiment", "sprint"])
     assert result.exit_code == 2 and "curriculum" in result.output
+
+
+def test_a_resumed_run_keeps_its_own_config(tmp_path):
+    """A slice after an edit of the shipped config (here: a different override) continues with the
+    run's own config.toml, and says so once per run; a longer --steps still extends the run."""
+    run_experiment("curriculum", steps=512, seeds=1, results_dir=tmp_path, eval_every=512, eval_episodes=1,
+                   eval_seconds=0.3, echo=lambda line: None, extra_overrides=TINY)
+    lines = []
+    run_experiment("curriculum", steps=1024, seeds=1, results_dir=tmp_path, eval_every=512, eval_episodes=1,
+                   eval_seconds=0.3, echo=lines.append, extra_overrides=[*TINY, "curriculum.milestone_time=9.0"])
+    notes = [line for line in lines if line.startswith("note:")]
+    assert len(notes) == 2 and all("curriculum.milestone_time" in note for note in notes)  # once per run (2 arms)
+    from edubiped.rl.training import load_run_config
+
+    own = load_run_config(tmp_path / "curriculum" / "curriculum" / "seed_0")
+    assert own["curriculum"]["milestone_time"] != 9.0 and own["ppo"]["max_steps"] == 512
+    evals = list(csv.DictReader(open(tmp_path / "curriculum" / "curriculum" / "seed_0" / "eval.csv")))
+    assert [int(float(row["env_steps"])) for row in evals] == [512, 1024]

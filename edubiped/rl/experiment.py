@@ -94,6 +94,7 @@ def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="res
     points = list(range(eval_every, steps, eval_every)) + [steps]
     trials = [(arm, seed) for seed in range(seeds) for arm in spec["arms"]]
     started, slices_done, trained, slices_total = time.perf_counter(), 0, 0, len(points) * len(trials)
+    noted = set()  # runs whose resume with their own config was reported
     echo(f"experiment {name}: {len(spec['arms'])} arms x {seeds} seeds, {steps:,} env steps each, "
          f"unassisted evaluation every {eval_every:,} steps ({eval_episodes} episodes of {eval_seconds:g} s) "
          f"into {root}/")
@@ -108,7 +109,10 @@ def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="res
             config = config_module.load_config(spec["config"], overrides)
             with RunLock(run_dir, echo=echo, command=f"edubiped experiment {name}"):
                 resume = (run_dir / "checkpoints" / "latest.pt").exists()
-                if not resume:
+                if resume:
+                    config = _config_to_resume(run_dir, config, echo if run_dir not in noted else None)
+                    noted.add(run_dir)
+                else:
                     prepare_run_dir(run_dir.parent, run_dir.name, force=True)
                 trainer = train_run(config, run_dir, resume=resume, echo=lambda line: None, make_plots_at_end=False,
                                     stop_at_env_steps=point)
@@ -128,6 +132,20 @@ def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="res
         summary = summarise(root, spec, seeds, eval_episodes, survive_fraction)
     echo(f"done: {root}/summary.md")
     return summary
+
+
+def _config_to_resume(run_dir, config, echo=None):
+    """A run resumes with the configuration it started with (its ``config.toml``), so that an edit
+    of a shipped config between two slices cannot change an experiment half-way; only ``ppo.max_steps``
+    follows the command (a longer ``--steps`` extends the runs). ``echo`` (when given) says which keys
+    of the shipped config now differ."""
+    own = load_run_config(run_dir)
+    own["ppo"]["max_steps"] = config["ppo"]["max_steps"]
+    differ = sorted(f"{section}.{key}" for section in config for key in set(config[section]) | set(own.get(section, {}))
+                    if own.get(section, {}).get(key) != config[section].get(key))
+    if differ and echo is not None:
+        echo(f"note: {run_dir} continues with its own config.toml ({', '.join(differ)} differ from the command's)")
+    return own
 
 
 def _walks(row, survive_fraction):
