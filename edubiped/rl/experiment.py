@@ -180,7 +180,8 @@ def summarise(root, spec, seeds, eval_episodes, survive_fraction):
         })
     if rows:
         _write_rows(root / "summary.csv", rows, list(rows[0]))
-        atomic_write_text(root / "summary.md", summary_table(rows, eval_episodes, survive_fraction))
+        atomic_write_text(root / "summary.md", summary_table(rows, eval_episodes, survive_fraction) + "\n"
+                          + evaluations_table(root, spec, seeds) + "\n" + lesson_changes(root, spec, seeds))
         _plot_curves(root / "curves.png", curves)
     return rows
 
@@ -202,6 +203,37 @@ def summary_table(rows, eval_episodes, survive_fraction):
                      f"{first} | {pm(row, 'final_survived', 1)} | {pm(row, 'final_falls', 1)} | "
                      f"{pm(row, 'final_mean_time_alive', 1)} | {pm(row, 'final_mean_forward_speed', 2)} | "
                      f"{pm(row, 'final_mean_abs_drift', 2)} |")
+    return "\n".join(lines) + "\n"
+
+
+def evaluations_table(root, spec, seeds):
+    """Every unassisted evaluation of every arm and seed, as a Markdown table."""
+    lines = ["Every evaluation:", "", "| arm | seed | env steps | survived | time alive (s) | forward speed (m/s) "
+             "| drift (m) |", "|---|---|---|---|---|---|---|"]
+    for arm in spec["arms"]:
+        for seed in range(seeds):
+            for row in _read_rows(root / arm / f"seed_{seed}" / "eval.csv"):
+                lines.append(f"| {arm} | {seed} | {row['env_steps'] / 1e6:.2f}M | {row['survived']:.0f}/"
+                             f"{row['episodes']:.0f} | {row['mean_time_alive']:.1f} | {row['mean_forward_speed']:.2f} "
+                             f"| {row['mean_abs_drift']:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
+def lesson_changes(root, spec, seeds):
+    """Each run's lesson changes (its ``curriculum.csv``: env step, lesson, the scale now in force,
+    the progress and return behind the change), as a Markdown list."""
+    lines = ["Lesson changes (env step: lesson, assistance scale now in force; the triggering progress τ and "
+             "return R):", ""]
+    for arm in spec["arms"]:
+        for seed in range(seeds):
+            path = root / arm / f"seed_{seed}" / "curriculum.csv"
+            if not path.exists():
+                continue
+            with open(path, newline="") as f:
+                changes = list(csv.DictReader(f))
+            text = "; ".join(f"{int(row['env_step']) / 1e6:.2f}M: lesson {row['lesson']}, scale {float(row['scale']):g} "
+                             f"(τ {float(row['progress']):.1f} s, R {float(row['return']):.0f})" for row in changes)
+            lines.append(f"- {arm}, seed {seed}: {text or 'none yet'}")
     return "\n".join(lines) + "\n"
 
 
