@@ -5,15 +5,13 @@ valid ranges are in ``edubiped.config.ENV_KEYS`` (one table for the env and the 
 """
 from edubiped.config import ENV_KEYS, ConfigError, check_value
 from edubiped.envs import rewards
+from edubiped.envs.skills import ENV_DEFAULTS, check_skill
 
 #: Every env key's default (``edubiped.config.ENV_KEYS`` gives its meaning and valid range).
 COMMON_DEFAULTS = {key: spec[1] for key, spec in ENV_KEYS.items() if key not in ("skill", "num_agents")}
-SKILL_DEFAULTS = {
-    "walk": {"target_velocity": 1.0, "termination_height": 0.55, "termination_angle": 60.0,
-             "reward": rewards.WALK},
-    "stand": {"target_velocity": 0.0, "termination_height": 0.6, "termination_angle": 45.0,
-              "reward": rewards.STAND},
-}
+#: Each skill's own env values, derived from the skill table (``edubiped.envs.skills.SKILL_TABLE``).
+SKILL_DEFAULTS = ENV_DEFAULTS
+#: The shipped skills (``skills.SKILL_TABLE`` also holds any added later).
 SKILLS = tuple(SKILL_DEFAULTS)
 VALID_KEYS = ("skill", "num_agents") + tuple(COMMON_DEFAULTS)
 
@@ -27,8 +25,7 @@ def resolve_config(skill, config=None):
     config = dict(config or {})
     skill = config.pop("skill", skill)
     config.pop("num_agents", None)
-    if skill not in SKILL_DEFAULTS:
-        raise ValueError(f"unknown skill {skill!r}; valid skills: {', '.join(SKILLS)}")
+    check_skill(skill)
     resolved = dict(COMMON_DEFAULTS)
     resolved.update(SKILL_DEFAULTS[skill])
     resolved.update(config)

@@ -33,12 +33,15 @@ DecisionRules = namedtuple("DecisionRules", [
     "control_dt",  # s per decision
     "window",  # decisions the average velocity spans
     "random_pushes",  # bool: push_force > 0
-    "termination_height",  # m
-    "min_torso_up",  # cos(termination_angle): the torso's up axis z below this ends the episode
+    # Per skill s (the env's skills, indexed by each agent's active skill ``agent_skill[k]``):
+    "termination_height",  # (S,) m
+    "min_torso_up",  # (S,) cos(termination_angle): the torso's up axis z below this ends the episode
     "terminate_on_contact",  # bool
     "episode_steps",  # decisions before truncation
     "height_threshold", "episode_seconds",  # m, s: read by the reward terms
-    "term_positions", "term_weights",  # the configured reward terms (rewards.weight_table)
+    # the skills' reward compositions (rewards.skill_weight_tables): the union of their terms
+    # (positions in TERMS), and per skill the union rows of its terms, their weights, their count
+    "term_positions", "skill_term_rows", "skill_term_weights", "skill_term_counts",
 ])
 
 #: One decision's results per agent, written by ``finish_agents_kernel`` and ``reward_kernel`` into
@@ -136,16 +139,17 @@ def _touchdowns(left, right, feet_before, last_touchdown):
 
 
 @njit(cache=True, inline="always")
-def _fell(pelvis_height, torso_up, non_foot_contact, rules):
+def _fell(pelvis_height, torso_up, non_foot_contact, rules, skill):
     """The paper's early termination: the pelvis below termination_height, the torso tilted beyond
-    termination_angle, or (with terminate_on_contact) a body other than the feet on the ground."""
-    return (pelvis_height < rules.termination_height or torso_up < rules.min_torso_up
+    termination_angle (both those of the agent's active ``skill``), or (with terminate_on_contact) a
+    body other than the feet on the ground."""
+    return (pelvis_height < rules.termination_height[skill] or torso_up < rules.min_torso_up[skill]
             or (rules.terminate_on_contact and non_foot_contact))
 
 
 @no_refcount_jit
 def _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace, blown_up_row, q, v, status,
-                   body_contact, history, steps, target, last_touchdown, feet_before, obs, pose):
+                   body_contact, history, steps, target, last_touchdown, feet_before, obs, pose, agent_skill):
     """After the physics of a decision, for agents first..last-1: count the decision, record the
     pelvis position in ``history``, observe (``obs``, ``pose``), detect touchdowns, apply the
     termination rules and the time limit, and gather what the reward terms read (``out``, a
@@ -177,38 +181,39 @@ def _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace
             if b != left_foot and b != right_foot and body_contact[k, b]:
                 non_foot_contact = True
         fell[k] = not unstable[k] and _fell(pose[k, POSE.pelvis_position + 2], pose[k, POSE.torso_up],
-                                            non_foot_contact, rules)
+                                            non_foot_contact, rules, agent_skill[k])
         truncated[k] = unstable[k] or (steps[k] >= rules.episode_steps and not fell[k])
         done[k] = fell[k] or truncated[k]
 
 
 @njit(cache=True)
 def finish_agents_kernel(first, last, tree_fields, rules_fields, out_fields, q, v, status, body_contact,
-                         history, steps, target, last_touchdown, feet_before, obs, pose):
+                         history, steps, target, last_touchdown, feet_before, obs, pose, agent_skill):
     """``_finish_agents`` for agents first..last-1 with a fresh workspace: it allocates nothing
     itself, so it runs without Numba's reference counting (``physics.compile``)."""
     workspace = _observation_workspace(Tree(*tree_fields), DecisionRules(*rules_fields).bodies.shape[0])
     _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace, np.empty(obs.shape[1], obs.dtype),
-                   q, v, status, body_contact, history, steps, target, last_touchdown, feet_before, obs, pose)
+                   q, v, status, body_contact, history, steps, target, last_touchdown, feet_before, obs, pose,
+                   agent_skill)
 
 
 @njit(cache=True, parallel=True)
 def finish_agents_parallel_kernel(n_chunks, tree_fields, rules_fields, out_fields, q, v, status, body_contact,
-                                  history, steps, target, last_touchdown, feet_before, obs, pose):
+                                  history, steps, target, last_touchdown, feet_before, obs, pose, agent_skill):
     """``finish_agents_kernel`` for all agents, in ``n_chunks`` chunks spread over numba's threads.
     Compiled only when first used with several agents and threads, as the physics' parallel stepper."""
     n = q.shape[0]
     for chunk in prange(n_chunks):
         finish_agents_kernel(chunk * n // n_chunks, (chunk + 1) * n // n_chunks, tree_fields, rules_fields,
                              out_fields, q, v, status, body_contact, history, steps, target, last_touchdown,
-                             feet_before, obs, pose)
+                             feet_before, obs, pose, agent_skill)
 
 
 @njit(cache=True)
-def reward_kernel(rules_fields, out_fields, actions, target, pose, episode_return):
-    """The reward of every agent for the decision ``finish_agents_kernel`` judged (``edubiped.envs.rewards``;
-    0 for a blown-up agent), written to ``out`` and added to ``episode_return``. Returns how many
-    agents' episodes ended."""
+def reward_kernel(rules_fields, out_fields, actions, target, pose, episode_return, agent_skill):
+    """The reward of every agent for the decision ``finish_agents_kernel`` judged, by the reward
+    composition of its active skill (``edubiped.envs.rewards``; 0 for a blown-up agent), written to
+    ``out`` and added to ``episode_return``. Returns how many agents' episodes ended."""
     rules, out = DecisionRules(*rules_fields), DecisionOutput(*out_fields)
     state = rewards.RewardState(
         average_velocity=out.average_velocity, target_velocity=target, pelvis_up=pose[:, POSE.pelvis_up],
@@ -218,7 +223,8 @@ def reward_kernel(rules_fields, out_fields, actions, target, pose, episode_retur
         hip_pitch_velocity=out.hip_pitch_velocity, actions=actions, time_alive=out.time,
         terminated=out.fell, height_threshold=rules.height_threshold, episode_seconds=rules.episode_seconds)
     reward, weighted = out.reward, out.weighted_terms
-    rewards.weighted_sum(rules.term_positions, rules.term_weights, state, out.term_values, weighted, reward)
+    rewards.skill_weighted_sum(rules.term_positions, rules.skill_term_rows, rules.skill_term_weights,
+                               rules.skill_term_counts, agent_skill, state, out.term_values, weighted, reward)
     for k in range(reward.shape[0]):
         if out.unstable[k]:
             reward[k] = 0.0

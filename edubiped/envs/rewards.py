@@ -224,6 +224,47 @@ def weighted_sum(term_positions, term_weights, s, values, weighted, reward):
             reward[k] += weighted[i, k]
 
 
+def skill_weight_tables(skill_weights):
+    """The reward compositions of several skills (a list of {term: weight}, one per skill) as the
+    arrays ``skill_weighted_sum`` reads: (``union``: the names of every term any skill uses, the
+    first skill's in its order, then the others' new ones; their positions in ``TERMS``;
+    ``rows[s, j]``: the union row of skill s's j-th term; ``weights[s, j]``; ``counts[s]``)."""
+    union = []
+    for weights in skill_weights:
+        union += [name for name in weights if name not in union]
+    width = max(len(weights) for weights in skill_weights)
+    rows = np.zeros((len(skill_weights), width), np.int64)
+    table = np.zeros((len(skill_weights), width))
+    for s, weights in enumerate(skill_weights):
+        rows[s, :len(weights)] = [union.index(name) for name in weights]
+        table[s, :len(weights)] = [float(weight) for weight in weights.values()]
+    positions = np.array([list(TERMS).index(name) for name in union], np.int64)
+    counts = np.array([len(weights) for weights in skill_weights], np.int64)
+    return union, positions, rows, table, counts
+
+
+@njit(cache=True, inline="always")
+def skill_weighted_sum(term_positions, skill_rows, skill_weights, skill_counts, agent_skill, s, values, weighted,
+                       reward):
+    """r_k = Σ_j w_{σ_k, j} · term_{σ_k, j}(s): agent k's reward by the composition of its own skill
+    σ_k = ``agent_skill[k]``, summed in that skill's order (``skill_weight_tables``), so that an env of
+    one skill adds exactly what ``weighted_sum`` adds.
+
+    Fills ``values`` (every term), ``weighted[i, k]`` (one row per term of the union; 0 where σ_k's
+    reward lacks the term) and ``reward``.
+    """
+    evaluate_terms(s, values)
+    for k in range(reward.shape[0]):
+        skill = agent_skill[k]
+        reward[k] = 0.0
+        for i in range(weighted.shape[0]):
+            weighted[i, k] = 0.0
+        for j in range(skill_counts[skill]):
+            row = skill_rows[skill, j]
+            weighted[row, k] = skill_weights[skill, j] * values[term_positions[row], k]
+            reward[k] += weighted[row, k]
+
+
 def compute(weights, state):
     """(reward (N,), {term: weighted value (N,)}): the weighted sum and its parts."""
     n = len(state.target_velocity)

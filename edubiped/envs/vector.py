@@ -21,12 +21,13 @@ import physics
 from curriculum import BalanceAssistant, GlobalCurriculumController
 from edubiped import biped
 from edubiped.envs import rewards
-from edubiped.envs.config import SKILLS, resolve_config
+from edubiped.envs.config import resolve_config
 from edubiped.envs.kernels import (
     DecisionOutput, DecisionRules, begin_decision_kernel, finish_agents_kernel, finish_agents_parallel_kernel,
     restart_kernel, reward_kernel,
 )
-from edubiped.envs.observations import OBSERVATION_SIZE, POSE, POSE_SIZE, POSE_SLICES
+from edubiped.envs.observations import OBSERVATION_SIZE, OBSERVATION_SLICES, POSE, POSE_SIZE, POSE_SLICES
+from edubiped.envs.skills import PER_SKILL_ENV_KEYS, check_skill
 from physics.compile import entry_point
 
 
@@ -42,16 +43,31 @@ class BipedVecEnv:
     A step is compiled kernels around the physics call (``begin_decision_kernel`` before it,
     ``finish_agents_kernel`` and ``reward_kernel`` after), so no Python runs per agent except to
     draw the random numbers of an agent that starts a new episode or a random push.
+
+    Skills (``edubiped.envs.skills``): every agent starts in ``skill``; with ``skills`` (names, ``skill``
+    among them) each agent has its own active skill, ``agent_skill[k]`` (an index into ``skills``),
+    changed by ``set_skill(agents, name)`` without a reset. Its reward composition and termination
+    rule are those of its active skill: the kernels read per-skill tables indexed by it, so an env of
+    one skill computes exactly what it always did. The skills share every other ``[env]`` key.
+    ``curriculum``: one ``curriculum.Curriculum`` (for every skill) or {skill: Curriculum}: a
+    ``GlobalCurriculumController`` and a ``BalanceAssistant`` per skill, an agent assisted at the scale of
+    its active skill's curriculum.
     """
 
     metadata = {"autoreset_mode": gymnasium.vector.AutoresetMode.SAME_STEP, "render_modes": []}
 
-    def __init__(self, num_agents=8, skill="walk", config=None, seed=None, autoreset=True, curriculum=None):
+    def __init__(self, num_agents=8, skill="walk", config=None, seed=None, autoreset=True, curriculum=None,
+                 skills=None):
         if isinstance(num_agents, bool) or not isinstance(num_agents, (int, np.integer)) or num_agents < 1:
             raise ValueError(f"num_agents must be an integer >= 1, got {num_agents!r}")
+        overrides = {key: value for key, value in (config or {}).items() if key != "skill"}
         config = resolve_config(skill, config)
-        self.skill = config["skill"]
-        self.skills = SKILLS
+        self.skill = config["skill"]  # the skill every agent starts in
+        skills = (self.skill,) if skills is None else tuple(check_skill(name) for name in skills)
+        if self.skill not in skills or len(set(skills)) != len(skills):
+            raise ValueError(f"skills {skills!r} must name each skill once, {self.skill!r} among them")
+        # every skill with its own defaults under the same overrides
+        skill_configs = {name: config if name == self.skill else resolve_config(name, overrides) for name in skills}
         self.num_envs = int(num_agents)
         self.autoreset = autoreset
         self.model = biped.build(friction=config["friction"])
@@ -63,7 +79,9 @@ class BipedVecEnv:
         self._joint_q = tree.q_index[tree.dof_body[self._joint_dofs]]
         self._pelvis = self._bodies[0]
         self._tree_fields = tuple(tree)
-        self.config = config  # also sets the kernels' rules and outputs
+        self.skills = skills
+        self.agent_skill = np.full(int(num_agents), skills.index(self.skill), np.int64)  # index into skills
+        self._set_skill_configs(skill_configs)  # also sets the kernels' rules and outputs
         self.control_dt = self._rules.control_dt
         self.single_observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (OBSERVATION_SIZE,), np.float32)
         self.single_action_space = gymnasium.spaces.Box(-1.0, 1.0, (self.model.nu,), np.float32)
@@ -87,29 +105,73 @@ class BipedVecEnv:
         self._all_agents = np.arange(n)
         self._stand_q = biped.ready_stance(self.model)
         self._start_x = np.zeros(n)  # pelvis x at each episode's start, for the distance walked
+        # Per agent and skill, this episode's share of each skill (for the skills' curricula):
+        # time (s), distance along +x (m), return, and ∫ v̂ dt (m), read when the episode ends.
+        self._skill_shares = np.zeros((n, len(self.skills), 4))
+        self._last_x = np.zeros(n)  # pelvis x at the last decision, for the distance of one decision
         self.total_steps = 0  # env steps taken, all agents together
         # The Balance Assistant curriculum (``curriculum`` package), when one is given and enabled.
-        self.curriculum = self.assistant = None
+        self.curriculum = self.assistant = None  # those of the starting skill (with one skill: the only ones)
+        self.curricula, self.assistants = {}, {}  # skill -> its controller, its assistant
         self.curriculum_changes = []  # lesson changes not yet collected, each tagged with its env_step
-        if curriculum is not None and curriculum.enabled:
-            self.curriculum = GlobalCurriculumController(curriculum, n, self.skill)
-            self.assistant = BalanceAssistant(self.model, self.scene, curriculum, body=int(self._pelvis))
+        tables = curriculum if isinstance(curriculum, dict) else {name: curriculum for name in self.skills}
+        unknown = sorted(set(tables) - set(self.skills))
+        if unknown:
+            raise ValueError(f"curriculum for {unknown}, which this env's skills {list(self.skills)} do not include")
+        for name in self.skills:
+            table = tables.get(name)
+            if table is not None and table.enabled:
+                self.curricula[name] = GlobalCurriculumController(table, n, name)
+                self.assistants[name] = BalanceAssistant(self.model, self.scene, table, body=int(self._pelvis))
+        if self.curricula:
+            first = self.skill if self.skill in self.curricula else next(iter(self.curricula))
+            self.curriculum, self.assistant = self.curricula[first], self.assistants[first]
 
     @property
     def config(self):
-        """The resolved configuration (``resolve_config``), read-only: the kernels read their rules
-        from it when it is set. Change it by setting a new one (a resolved configuration with the
-        same physics_dt, decision_period, velocity_window), which sets the rules of the next
-        decisions; an item assignment on this view raises TypeError instead of doing nothing."""
-        return types.MappingProxyType(self._config)
+        """The resolved configuration (``resolve_config``) of the starting skill, read-only: the
+        kernels read their rules from it when it is set. Change it by setting a new one (a resolved
+        configuration with the same physics_dt, decision_period, velocity_window), which sets the
+        rules of the next decisions (in an env of one skill, also the skill; in an env of several, it
+        replaces its skill's configuration); an item assignment on this view raises TypeError
+        instead of doing nothing. ``skill_configs`` has every skill's."""
+        return types.MappingProxyType(self._skill_configs[self.skill])
 
     @config.setter
     def config(self, config):
-        self._config = config
+        if len(self.skills) == 1:
+            self.skill, self.skills = config["skill"], (config["skill"],)
+            self._set_skill_configs({self.skill: config})
+        else:
+            check_skill(config["skill"])
+            if config["skill"] not in self.skills:
+                raise ValueError(f"skill {config['skill']!r} is not one of this env's skills {list(self.skills)}")
+            self._set_skill_configs(dict(self._skill_configs, **{config["skill"]: config}))
+
+    @property
+    def skill_configs(self):
+        """{skill: its resolved configuration}, in the order of ``skills`` (read-only views)."""
+        return {name: types.MappingProxyType(config) for name, config in self._skill_configs.items()}
+
+    def _set_skill_configs(self, configs):
+        """Set every skill's resolved configuration and, from them, the kernels' rules (per-skill
+        termination and reward tables, indexed by ``agent_skill``) and output arrays."""
+        names = tuple(configs)
+        first = configs[names[0]]
+        for name, other in configs.items():
+            differing = [key for key in first if key not in ("skill",) + PER_SKILL_ENV_KEYS
+                         and other[key] != first[key]]
+            if differing:
+                raise ValueError(f"skills {names[0]!r} and {name!r} differ in {differing}; the skills of one env "
+                                 f"share every [env] key but {', '.join(PER_SKILL_ENV_KEYS)}")
+        self._skill_configs = dict(configs)
+        config = first
         self._entry_points = {}  # kernel -> compiled function (see _compiled); new rules, new types maybe
         tree = self.model.tree
         control_dt = config["physics_dt"] * config["decision_period"]
-        term_positions, term_weights = rewards.weight_table(config["reward"])
+        per_skill = list(configs.values())
+        self._reward_terms, term_positions, term_rows, term_weights, term_counts = rewards.skill_weight_tables(
+            [each["reward"] for each in per_skill])
         self._rules = DecisionRules(
             bodies=self._bodies,
             feet=np.array([biped.BODY_NAMES.index(name) for name in biped.FOOT_NAMES], np.int64),
@@ -119,12 +181,14 @@ class BipedVecEnv:
                                np.int64),
             action_low=self.action_low, action_high=self.action_high, control_dt=control_dt,
             window=math.ceil(config["velocity_window"] / config["decision_period"]),
-            random_pushes=config["push_force"] > 0.0, termination_height=float(config["termination_height"]),
-            min_torso_up=math.cos(math.radians(config["termination_angle"])),
+            random_pushes=config["push_force"] > 0.0,
+            termination_height=np.array([float(each["termination_height"]) for each in per_skill]),
+            min_torso_up=np.array([math.cos(math.radians(each["termination_angle"])) for each in per_skill]),
             terminate_on_contact=config["terminate_on_contact"], episode_steps=config["episode_steps"],
             height_threshold=float(config["height_threshold"]),
             episode_seconds=config["episode_steps"] * control_dt,
-            term_positions=term_positions, term_weights=term_weights)
+            term_positions=term_positions, skill_term_rows=term_rows, skill_term_weights=term_weights,
+            skill_term_counts=term_counts)
         n = self.num_envs
         self._out = DecisionOutput(
             reward=np.zeros(n), term_values=np.zeros((len(rewards.TERMS), n)),
@@ -137,7 +201,8 @@ class BipedVecEnv:
     # -- state ----------------------------------------------------------------------------------
 
     _STATE_ARRAYS = ("_history", "_steps", "_return", "_target", "_last_touchdown", "_feet_before",
-                     "_push_left", "_next_push", "_obs", "_pose", "_start_x")
+                     "_push_left", "_next_push", "_obs", "_pose", "_start_x", "agent_skill", "_skill_shares",
+                     "_last_x")
 
     def get_state(self):
         """Everything needed to continue bit for bit: the physics scene, the episode bookkeeping
@@ -148,6 +213,7 @@ class BipedVecEnv:
             "rng": [rng.bit_generator.state for rng in self._rngs],
             "total_steps": self.total_steps,
             "curriculum": self.curriculum.state_dict() if self.curriculum is not None else None,
+            "curricula": {name: controller.state_dict() for name, controller in self.curricula.items()},
         }
 
     def set_state(self, state):
@@ -161,6 +227,9 @@ class BipedVecEnv:
         self.total_steps = int(state.get("total_steps", 0))
         if self.curriculum is not None and state.get("curriculum") is not None:
             self.curriculum.load_state_dict(state["curriculum"])
+        for name, controller_state in (state.get("curricula") or {}).items():
+            if name in self.curricula:
+                self.curricula[name].load_state_dict(controller_state)
 
     def _restart(self, agents):
         """Start a new episode for ``agents`` (an index array) and observe them: the ready stance
@@ -168,11 +237,12 @@ class BipedVecEnv:
         random push, drawn from each agent's own generator."""
         config = self.config
         noise = config["reset_noise"]
-        target = config["target_velocity"]
+        targets = [each["target_velocity"] for each in self._skill_configs.values()]  # per skill
         noise_shape = self._start_noise.shape[1:]
         scene = self.scene
         for k in agents:  # one generator per agent: these draws stay in Python
             rng = self._rngs[k]
+            target = targets[self.agent_skill[k]]
             self._start_noise[k] = rng.uniform(-noise, noise, noise_shape)  # the angles' draws, then the rates'
             self._target[k] = rng.uniform(*target) if isinstance(target, (list, tuple)) else target
             self._next_push[k] = rng.exponential(config["push_interval"])
@@ -182,7 +252,8 @@ class BipedVecEnv:
                        scene.body_contact, self._rules_fields, scene.drive_target, scene.external_force,
                        self._history, self._steps, self._return, self._last_touchdown, self._feet_before,
                        self._push_left, self._target, self._obs, self._pose)
-        self._start_x[agents] = scene.q[agents, 0]
+        self._start_x[agents] = self._last_x[agents] = scene.q[agents, 0]
+        self._skill_shares[agents] = 0.0
 
     def reset(self, seed=None, options=None):
         """Reset every agent: ``(obs (N, D) float32, info)``. ``seed`` seeds agent i with seed + i."""
@@ -217,12 +288,15 @@ class BipedVecEnv:
                           self._push_left, self._next_push, scene.external_force, self._push_due):
             self._start_random_pushes()
         if self.assistant is not None:  # the servo's targets and gains; the physics applies them every sub-step
-            self.assistant.set_forces(self.curriculum.scales(), self._target)
+            if len(self.skills) == 1:
+                self.assistant.set_forces(self.curriculum.scales(), self._target)
+            else:
+                self._assist_by_skill()
         physics.step(self.model, scene, config["physics_dt"], config["decision_period"])
         self.total_steps += self.num_envs
         agents_args = (self._tree_fields, self._rules_fields, self._out_fields, scene.q, scene.v, scene.status,
                        scene.body_contact, self._history, self._steps, self._target, self._last_touchdown,
-                       self._feet_before, self._obs, self._pose)
+                       self._feet_before, self._obs, self._pose, self.agent_skill)
         threads = numba.get_num_threads()
         # Few agents: one thread. Right after the physics' parallel region a second one costs more
         # than it saves (8 agents: 25 µs serial, 36 µs in chunks on 2 threads; even at 16).
@@ -231,14 +305,16 @@ class BipedVecEnv:
         else:
             self._compiled(finish_agents_parallel_kernel, min(threads, self.num_envs), *agents_args)
         n_done = self._compiled(reward_kernel, self._rules_fields, self._out_fields, self._actions, self._target,
-                                self._pose, self._return)
+                                self._pose, self._return, self.agent_skill)
+        if len(self.curricula) and len(self.skills) > 1:
+            self._add_skill_shares()
         terminated, truncated, done = out.fell.copy(), out.truncated.copy(), out.done.copy()
         info = self._info(out.fell.copy(), out.unstable.copy(),
-                          dict(zip(config["reward"], out.weighted_terms.copy())), out.time.copy())
+                          dict(zip(self._reward_terms, out.weighted_terms.copy())), out.time.copy())
         info["episode"] = {"r": self._return.copy(), "l": self._steps.copy()}
         info["_episode"] = done
         if self.curriculum is not None:
-            info["assist_scale"] = self.curriculum.scales().copy()
+            info["assist_scale"] = self.assist_scales().copy()
             info["assist_wrench"] = self.assistant.applied.copy()
             if n_done:
                 self._curriculum_episodes_ended(np.flatnonzero(done))
@@ -249,12 +325,71 @@ class BipedVecEnv:
         return self._obs.copy(), out.reward.astype(np.float32), terminated, truncated, info
 
     def _curriculum_episodes_ended(self, agents):
-        """Tell the curriculum how each ended episode went (time alive, distance along +x, return)."""
+        """Tell the curriculum how each ended episode went (time alive, distance along +x, return).
+        With several skills, each skill's curriculum hears of its own share of the episode: the time,
+        distance and return while it was active, and the mean target speed v̂ = ∫ v̂ dt / t then."""
+        if len(self.skills) == 1:
+            x = self._pose[:, POSE.pelvis_position]
+            for k in agents:
+                changes = self.curriculum.episode_ended(k, self._steps[k] * self.control_dt,
+                                                        x[k] - self._start_x[k], self._return[k], self._target[k])
+                self.curriculum_changes += [dict(change, env_step=self.total_steps, skill=self.skill)
+                                            for change in changes]
+            return
+        for s, name in enumerate(self.skills):
+            controller = self.curricula.get(name)
+            if controller is None:
+                continue
+            for k in agents[self._skill_shares[agents, s, 0] > 0.0]:
+                time, distance, episode_return, target_time = self._skill_shares[k, s]
+                changes = controller.episode_ended(k, time, distance, episode_return, target_time / time)
+                self.curriculum_changes += [dict(change, env_step=self.total_steps, skill=name) for change in changes]
+
+    def _add_skill_shares(self):
+        """Add this decision to each agent's share of its active skill (time, distance, return, ∫ v̂ dt)."""
         x = self._pose[:, POSE.pelvis_position]
-        for k in agents:
-            changes = self.curriculum.episode_ended(k, self._steps[k] * self.control_dt, x[k] - self._start_x[k],
-                                                    self._return[k], self._target[k])
-            self.curriculum_changes += [dict(change, env_step=self.total_steps) for change in changes]
+        shares = self._skill_shares[self._all_agents, self.agent_skill]  # (N, 4), a copy
+        shares += np.stack([np.full(self.num_envs, self.control_dt), x - self._last_x, self._out.reward,
+                            self._target * self.control_dt], axis=1)
+        self._skill_shares[self._all_agents, self.agent_skill] = shares
+        self._last_x[:] = x
+
+    def assist_scales(self):
+        """The Balance Assistant's scale for each agent (N,): its active skill's curriculum's (0 for a
+        skill without one)."""
+        if len(self.skills) == 1:
+            return self.curriculum.scales()
+        scales = np.zeros(self.num_envs)
+        for s, name in enumerate(self.skills):
+            if name in self.curricula:
+                mine = self.agent_skill == s
+                scales[mine] = self.curricula[name].scales()[mine]
+        return scales
+
+    #: What a BalanceAssistant sets in the scene (its body servo's settings).
+    _SERVO_FIELDS = ("servo_body", "servo_wrench", "servo_stiffness", "servo_damping", "servo_target_position",
+                     "servo_target_velocity", "servo_target_rotation", "servo_max")
+
+    def _assist_by_skill(self):
+        """Each agent assisted by its active skill's assistant (own gains and bounds): every assistant
+        sets the servo of the whole scene, with scale 0 for the agents not in its skill, and its
+        agents' rows are kept (numpy over all agents, one call per skill)."""
+        scales, scene, merged = self.assist_scales(), self.scene, None
+        for s, name in enumerate(self.skills):
+            assistant = self.assistants.get(name)
+            if assistant is None:
+                continue
+            mine = self.agent_skill == s
+            scene.servo_max[:] = (assistant.max_torque, assistant.max_force)
+            scene.servo_target_rotation[:] = np.eye(3)
+            assistant.set_forces(np.where(mine, scales, 0.0), self._target)
+            if merged is None:  # the first: every agent not assisted by a later one keeps these (off if not its own)
+                merged = {field: getattr(scene, field).copy() for field in self._SERVO_FIELDS}
+            else:
+                for field in self._SERVO_FIELDS:
+                    merged[field][mine] = getattr(scene, field)[mine]
+        for field in self._SERVO_FIELDS:
+            getattr(scene, field)[...] = merged[field]
 
     def pop_curriculum_changes(self):
         """The lesson changes since the last call (for ``curriculum.CurriculumMonitor``)."""
@@ -301,8 +436,40 @@ class BipedVecEnv:
         }
 
     def set_target_velocity(self, speed, agents=None):
-        """Change the target speed (m/s) now, for all agents or the given ones (the player's input)."""
-        self._target[slice(None) if agents is None else agents] = float(speed)
+        """Change the target speed (m/s) now, for all agents or the given ones (the player's input);
+        ``speed`` is one number or one per agent given."""
+        self._target[slice(None) if agents is None else agents] = np.asarray(speed, dtype=float)
+
+    def set_skill(self, agents, skill, target_velocity=None):
+        """Make ``skill`` the active skill of ``agents`` (an index array, a mask or None for all) now,
+        without a reset: from the next decision their reward and termination are the skill's. The
+        target speed becomes ``target_velocity`` (a number or one per agent), or if None the skill's
+        own (the middle of a [low, high] range)."""
+        check_skill(skill)
+        if skill not in self.skills:
+            raise ValueError(f"skill {skill!r} is not one of this env's skills; valid: {', '.join(self.skills)}")
+        agents = slice(None) if agents is None else agents
+        self.agent_skill[agents] = self.skills.index(skill)
+        if target_velocity is None:
+            target = self._skill_configs[skill]["target_velocity"]
+            target_velocity = sum(target) / 2 if isinstance(target, (list, tuple)) else target
+        self.set_target_velocity(target_velocity, agents)
+
+    def active_skills(self):
+        """Each agent's active skill by name, (N,) array of str."""
+        return np.asarray(self.skills)[self.agent_skill]
+
+    def observation(self):
+        """The agents' observations now, with the target speed as it is now: what the last step
+        returned, but with the target speed entry of agents whose target changed since (a switch)."""
+        obs = self._obs.copy()
+        obs[:, OBSERVATION_SLICES["target_velocity"]] = self._target[:, None]
+        return obs
+
+    @property
+    def feet_contact(self):
+        """(N, 2) bool: the left and right foot on the ground at the last decision."""
+        return self._out.feet_contact.copy()
 
     def close(self):
         pass
