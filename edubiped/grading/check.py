@@ -6,12 +6,11 @@ input that failed, expected against got and the tolerance (the plugin adds the s
 * ``load_student(path, exercise)``: the student's module, imported from its file under a name of its
   own (so a fresh grading run never sees a stale copy), the student's folder on ``sys.path`` so that
   one exercise may import another (``from ex2_1_forward_kinematics import forward_kinematics``).
-* ``StudentFunctions``: ``student.aba(...)`` calls the student's ``aba`` on *copies* of the inputs
-  (a function that writes into its arguments cannot spoil the next check) while watching, with
+* ``StudentFunctions``: ``student.aba(...)`` calls the student's ``aba`` on *copies* of the input
+  arrays (a function that writes into its arguments cannot spoil the next check) while watching, with
   ``sys.setprofile``, for calls into the exercise's forbidden functions (exercises.py).
 * ``close(got, expected, ...)``: shape, finiteness, then values within atol + rtol |expected|.
 """
-import copy
 import importlib
 import importlib.util
 import sys
@@ -91,6 +90,24 @@ def forbidden_codes(dotted_names):
     return codes
 
 
+def _copied(value):
+    """A copy of the arrays, tensors and containers in value, for a student's function to spoil.
+    Other objects (a Model, a Curriculum) are passed as they are: a model's arrays are read-only, and
+    a copy would be writeable, which numba compiles anew (seconds) when it is passed to a kernel. A
+    tensor's clone keeps its autograd link, so a gradient still reaches the grader's tensor."""
+    if isinstance(value, np.ndarray):
+        return value.copy()
+    if hasattr(value, "clone") and hasattr(value, "detach"):
+        return value.clone()
+    if isinstance(value, tuple) and hasattr(value, "_fields"):
+        return type(value)._make(_copied(v) for v in value)
+    if isinstance(value, (list, tuple)):
+        return type(value)(_copied(v) for v in value)
+    if isinstance(value, dict):
+        return {key: _copied(v) for key, v in value.items()}
+    return value
+
+
 class StudentFunctions:
     """The student's functions, called on copies of their inputs and watched for forbidden calls."""
 
@@ -108,15 +125,8 @@ class StudentFunctions:
             raise GradeFailure(f"{self.path.name} has no function {name!r}: keep the name the exercise gives")
         return lambda *args, **kwargs: self.call(name, target, *args, **kwargs)
 
-    def uncopied(self, name):
-        """The student's function ``name`` called on the inputs themselves, not copies (to follow a
-        gradient back to a tensor the grader holds)."""
-        getattr(self, name)  # a GradeFailure if the student has no such function
-        return lambda *args, **kwargs: self.call(name, getattr(self.module, name), *args, _copy=False, **kwargs)
-
-    def call(self, name, target, *args, _copy=True, **kwargs):
-        if _copy:
-            args, kwargs = copy.deepcopy(args), copy.deepcopy(kwargs)
+    def call(self, name, target, *args, **kwargs):
+        args, kwargs = _copied(args), _copied(kwargs)
         seen = []
         forbidden = self._forbidden
 

@@ -40,10 +40,9 @@ class TestResult(NamedTuple):
     output: str  # feedback; "" when passed
 
 
-def _ini(folder, timeout):
+def _ini(folder):
     path = folder / "pytest.ini"
-    path.write_text("[pytest]\npython_files = grade_*.py\naddopts =\n"
-                    f"timeout = {timeout}\ntimeout_method = signal\n", encoding="utf-8")
+    path.write_text("[pytest]\npython_files = grade_*.py\naddopts =\ntimeout_method = signal\n", encoding="utf-8")
     return path
 
 
@@ -64,9 +63,9 @@ def _run_once(exercises, folder, timeout, seed, work):
     the nodeid that stopped the run or None, why)."""
     results_path = work / f"results-{time.monotonic_ns()}.jsonl"
     log_path = work / "pytest.log"
-    command = [sys.executable, "-m", "pytest", "-q", "-c", str(_ini(work, timeout)), "--rootdir", str(GRADERS),
+    command = [sys.executable, "-m", "pytest", "-q", "-c", str(_ini(work)), "--rootdir", str(GRADERS),
                "-p", "edubiped.grading.plugin", "-p", "no:cacheprovider", "--student-dir", str(folder),
-               "--results-file", str(results_path), "--grade-seed", str(seed)]
+               "--results-file", str(results_path), "--grade-seed", str(seed), f"--timeout={timeout:g}"]
     command += [str(GRADERS / f"grade_{exercise.stem}.py") for exercise in exercises]
     environment = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")  # no __pycache__ in the student's folder
     collected, results, current, offset = None, {}, None, 0

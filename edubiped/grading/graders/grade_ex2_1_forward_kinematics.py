@@ -1,5 +1,4 @@
 """Exercise 2.1: jcalc and forward_kinematics against physics.reference on the pendulum and random trees."""
-import numpy as np
 import pytest
 
 from edubiped.grading.check import GradeFailure, check, close

@@ -7,6 +7,8 @@ from edubiped.grading.check import check, close
 from edubiped.grading.models import biped
 
 EXERCISE = "3.1"
+# Load physics.body_poses' compiled kernels now, at collection, so a test's time limit is the student's.
+physics.body_poses(biped(), biped().neutral_configuration())
 
 
 def _random_angles(model, rng):

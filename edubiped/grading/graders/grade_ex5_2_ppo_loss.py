@@ -75,7 +75,7 @@ def test_clipped_gradient(student):
     old = torch.zeros(4, dtype=torch.float64)
     new = torch.tensor([np.log(1.5), np.log(0.5), np.log(1.1), np.log(0.5)], requires_grad=True)
     advantages = torch.tensor([1.0, -1.0, 1.0, 1.0], dtype=torch.float64)
-    loss = _scalar(student.uncopied("clipped_surrogate_loss")(new, old, advantages, 0.2), "clipped_surrogate_loss")
+    loss = _scalar(student.clipped_surrogate_loss(new, old, advantages, 0.2), "clipped_surrogate_loss")
     check(loss.requires_grad, "the loss does not depend on log_probs through torch operations: loss.backward() "
           "cannot train the policy (use torch.exp, torch.clamp, torch.min, not NumPy or .item())")
     loss.backward()
