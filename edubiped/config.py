@@ -128,15 +128,43 @@ ENV_KEYS = {
                "a table {term = weight} (valid terms: edubiped.envs.rewards.TERMS)"),
 }
 
+def _names(x):
+    return isinstance(x, (list, tuple)) and all(isinstance(v, str) and v for v in x) and len(set(x)) == len(x)
+
+
+# A multi-skill run (seed paper §5.5; edubiped/rl/multiskill.py, docs/multiskill.md). Skill names are
+# checked against the skill table (edubiped.envs.skills) when the run is built.
+MULTISKILL_KEYS = {
+    "skills": (object, ["stand", "walk"], lambda x: _names(x) and len(x) >= 1,
+               "a list of distinct skill names (edubiped.envs.skills.SKILL_TABLE)"),
+    "policy": (str, "per_skill", lambda s: s in ("per_skill", "shared"),
+               '"per_skill" (one PPO policy per skill) or "shared" (the baseline: one policy, the reward switched)'),
+    "setup": (str, "together", lambda s: s in ("together", "staged", "one_at_a_time"),
+              '"together" (all skills from the start), "staged" (staged_skills alone for stage_steps, then all) '
+              'or "one_at_a_time" (each skill alone for stage_steps, in the order of skills)'),
+    "staged_skills": (object, ["walk"], lambda x: _names(x) and len(x) >= 1,
+                      "a list of skill names among skills (trained alone first under setup = \"staged\")"),
+    "stage_steps": (int, 500_000, _positive, "an int > 0 (env steps of a stage)"),
+    "input_scope": (str, "per_agent", lambda s: s in ("per_agent", "global"),
+                    '"per_agent" (one heuristic decision per agent) or "global" (one for all: they switch together)'),
+    "switch_probability": (float, 0.01, _unit_closed, "a float in [0, 1] (per decision, per agent or for all)"),
+    "switch_at": (str, "none", None, 'a foot event of edubiped.envs.controller.FOOT_EVENTS ("none": at once)'),
+    "switch_timeout": (float, 1.0, _in(0.0, 60.0), "seconds in [0, 60] (a timed switch happens by then)"),
+}
+
 # The [curriculum] keys are the curriculum package's own table (curriculum/lessons.py), included here.
-TABLES = {"ppo": PPO_KEYS, "env": ENV_KEYS, "run": RUN_KEYS, "curriculum": CURRICULUM_KEYS}
+TABLES = {"ppo": PPO_KEYS, "env": ENV_KEYS, "run": RUN_KEYS, "curriculum": CURRICULUM_KEYS,
+          "multiskill": MULTISKILL_KEYS}
 TABLE_NAMES = ", ".join(TABLES)
+#: Tables only in a configuration that has them (filled with their defaults there).
+OPTIONAL_TABLES = ("multiskill",)
 
 
 def defaults():
     """The built-in configuration (Table 1 for ``[ppo]``). Of ``[env]`` only ``skill`` and
-    ``num_agents``: the env fills in the rest, with the skill's own defaults."""
-    tables = {table: {k: spec[1] for k, spec in keys.items()} for table, keys in TABLES.items()}
+    ``num_agents``: the env fills in the rest, with the skill's own defaults. No optional table."""
+    tables = {table: {k: spec[1] for k, spec in keys.items()} for table, keys in TABLES.items()
+              if table not in OPTIONAL_TABLES}
     tables["env"] = {key: tables["env"][key] for key in ("skill", "num_agents")}
     return tables
 
@@ -177,6 +205,8 @@ def validate(config):
     for table, values in config.items():
         if not isinstance(values, dict):
             raise ConfigError(f"[{table}] must be a table, got {values!r}")
+        if table in OPTIONAL_TABLES:
+            resolved[table] = {k: copy.deepcopy(spec[1]) for k, spec in TABLES[table].items()}
         for key, value in values.items():
             if table == "env" and config.get("run", {}).get("env", "biped") != "biped":
                 resolved[table][key] = value  # another env (the toy) checks its own keys

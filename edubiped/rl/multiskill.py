@@ -1,0 +1,542 @@
+"""Several skills trained in conjunction, one PPO policy per skill (seed paper §5.5), and the baseline.
+
+A multi-skill run (a configuration with a ``[multiskill]`` table, ``edubiped/configs/multiskill.toml``)
+drives one ``BipedVecEnv`` whose agents each have an active skill, set by a ``ControllerAgent`` with
+the paper's DecisionHeuristic (``edubiped.envs.controller``). With ``policy = "per_skill"`` every skill
+has its own ``SkillPolicy``: actor-critic, optimiser, observation normaliser, return scale and (in the
+env) curriculum. At each step agent k acts with the policy of its active skill σ_k, and the step's
+transition belongs to that policy alone, so each policy learns only from the steps taken while its
+skill was active. With ``policy = "shared"`` (the paper's first attempt, the baseline) one policy acts
+for every skill; it sees the target speed in its observation, and the reward is switched with the skill.
+
+A switch hands the agent to the other policy *without a reset*. For the policy it leaves, its segment
+ends there as a truncation, bootstrapped from its own value of the state it left, never as a
+termination (the future was not lost, it was handed over):
+
+    δ_t = r_t + γ V_{p_t}(s_{t+1}) (1 − d_t) − V_{p_t}(s_t)        p_t: the policy that acted at t
+    A_t = δ_t + γ λ (1 − e_t) A_{t+1}                              e_t = 1 at a termination, a truncation,
+                                                                   a time-horizon cut, a switch, the rollout's end
+
+so a single ``compute_gae`` over the (T, N) grid of a rollout gives every policy its own advantages:
+the recursion never crosses from one policy's steps into another's (e_t = 1 at every hand-over).
+V_{p_t}(s_{t+1}) is evaluated on the observation as the old policy saw it (its skill's target speed),
+the next policy starts from the same state with its own target speed.
+
+A rollout (a *round*) is ``buffer_size`` env steps per policy in play; then each policy updates on its
+own steps only (PPO, ``edubiped.rl.ppo.ppo_update``), and none of its steps is ever seen by another.
+
+The paper's three setups (``setup``): all skills from the start (``together``); ``staged_skills`` alone
+up to ``stage_steps`` env steps, then all (``staged``); each skill alone for ``stage_steps`` in turn
+(``one_at_a_time``; with stage_steps >= max_steps the first skill is the only one, the paper's "setting
+the stepCount of one skill to the maximum stepCount"). ``skills_at(multiskill, env_steps)`` is the
+schedule.
+"""
+import math
+import signal
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from curriculum import Curriculum, CurriculumMonitor
+from edubiped import config as config_module
+from edubiped.config import ConfigError
+from edubiped.files import RESUME_HINT, atomic_write_text
+from edubiped.rl.checkpoints import CheckpointError, atomic_torch_save, find_checkpoint
+from edubiped.rl.metrics import MetricsLog
+from edubiped.rl.ppo import (ActorCritic, RunningObsNormalizer, TrainedPolicy, batched_values, compute_gae,
+                             explained_variance, numpy_to_tensors, ppo_update, tensors_to_numpy)
+
+FORMAT = "edubiped-multiskill-v1"
+SHARED = "shared"  # the baseline's one policy
+
+
+# ================================================================================================
+# Configuration: the [multiskill] table checked against the skill table, and the schedule
+# ================================================================================================
+def check_multiskill(config):
+    """The ``[multiskill]`` table of a resolved configuration, with its skill names checked: an unknown
+    skill, a staged skill that has no policy (is not among ``skills``), an unknown foot event, or a
+    run on another env than the biped is a ConfigError in one line."""
+    from edubiped.envs.controller import FOOT_EVENTS
+    from edubiped.envs.skills import SKILL_TABLE
+
+    table = config.get("multiskill")
+    if table is None:
+        raise ConfigError("not a multi-skill configuration: it has no [multiskill] table")
+    for name in table["skills"]:
+        if name not in SKILL_TABLE:
+            raise ConfigError(f"multiskill.skills: unknown skill {name!r}; valid skills: {', '.join(SKILL_TABLE)}")
+    for name in table["staged_skills"]:
+        if name not in table["skills"]:
+            raise ConfigError(f"multiskill.staged_skills names {name!r}, which has no policy; valid: the skills "
+                              f"of multiskill.skills ({', '.join(table['skills'])})")
+    if table["switch_at"] not in FOOT_EVENTS:
+        raise ConfigError(f"multiskill.switch_at: unknown foot event {table['switch_at']!r}; valid: "
+                          f"{', '.join(FOOT_EVENTS)}")
+    if config["run"]["env"] != "biped":
+        raise ConfigError(f"run.env = {config['run']['env']!r}: a multi-skill run needs the biped (run.env = \"biped\")")
+    return table
+
+
+def skills_at(table, env_steps):
+    """The skills in training at ``env_steps`` under the setup of a ``[multiskill]`` table."""
+    skills, setup, stage = tuple(table["skills"]), table["setup"], table["stage_steps"]
+    if setup == "together":
+        return skills
+    if setup == "staged":
+        return tuple(name for name in skills if name in table["staged_skills"]) if env_steps < stage else skills
+    return (skills[min(env_steps // stage, len(skills) - 1)],)  # one_at_a_time
+
+
+def policy_names(table):
+    """The run's policies: one per skill, or the baseline's one shared policy."""
+    return tuple(table["skills"]) if table["policy"] == "per_skill" else (SHARED,)
+
+
+def policy_of_skill(table):
+    """(S,) index of the policy that acts for each skill of ``table["skills"]``."""
+    skills = table["skills"]
+    return np.arange(len(skills)) if table["policy"] == "per_skill" else np.zeros(len(skills), np.int64)
+
+
+def skill_ppo(config, name):
+    """The ``[ppo]`` table of one policy: the run's, with the skill's own overrides (``Skill.ppo``)."""
+    from edubiped.envs.skills import SKILL_TABLE
+
+    ppo = dict(config["ppo"])
+    if name in SKILL_TABLE:
+        for key, value in SKILL_TABLE[name].ppo.items():
+            ppo[key] = config_module.check_value("ppo", key, value)
+    return ppo
+
+
+def make_multiskill_env(config, seed=None, num_agents=None, assisted=True, episode_steps=None):
+    """The biped with every skill of ``[multiskill]``, each with its own curriculum (the ``[curriculum]``
+    table of the skill's shipped config, ``Skill.curriculum``) when ``curriculum.enabled`` and
+    ``assisted``; agents start in the first skill of the schedule."""
+    from edubiped.envs import BipedVecEnv
+    from edubiped.envs.skills import SKILL_TABLE
+
+    table = check_multiskill(config)
+    env_table = {key: value for key, value in config["env"].items() if key not in ("skill", "num_agents")}
+    if episode_steps is not None:
+        env_table["episode_steps"] = episode_steps
+    curricula = None
+    if assisted and config["curriculum"]["enabled"]:
+        curricula = {name: Curriculum(dict(config_module.load_config(SKILL_TABLE[name].curriculum)["curriculum"],
+                                           enabled=True)) for name in table["skills"]}
+    try:
+        return BipedVecEnv(num_agents or config["env"]["num_agents"], skill=skills_at(table, 0)[0],
+                           config=env_table, seed=seed, skills=table["skills"], curriculum=curricula)
+    except ValueError as error:
+        raise ConfigError(f"[env]: {error}") from None
+
+
+def make_controller(env, table, seed, interval=None, switch_at=None):
+    """The run's ControllerAgent: the heuristic input (probability p per decision, or a switch every
+    U(a, b) s with ``interval``), its scope and switch timing."""
+    from edubiped.envs.controller import ControllerAgent, HeuristicInput
+
+    source = HeuristicInput(env.skills, None if interval else table["switch_probability"], interval, seed=seed)
+    return ControllerAgent(env, source, table["input_scope"], switch_at or table["switch_at"],
+                           table["switch_timeout"])
+
+
+def assign_start_skills(env, controller, allowed):
+    """At the start: the agents spread over the allowed skills in turn (all on the first with a
+    global input), target speeds drawn from each skill's range."""
+    allowed = np.array([env.skills.index(name) for name in allowed])
+    start = allowed[np.arange(env.num_envs) % len(allowed)] if controller.scope == "per_agent" else \
+        np.full(env.num_envs, allowed[0])
+    for index in np.unique(start):
+        agents = np.flatnonzero(start == index)
+        env.set_skill(agents, env.skills[index], controller.source.draw_targets(np.full(len(agents), index)))
+    controller.set_allowed([env.skills[i] for i in allowed])
+    controller.start()
+
+
+# ================================================================================================
+# One skill's learner
+# ================================================================================================
+class SkillPolicy:
+    """One policy's PPO state: actor-critic, Adam, observation normaliser, return scale, counters."""
+
+    def __init__(self, name, obs_dim, act_dim, ppo, device="cpu"):
+        self.name, self.ppo, self.device = name, dict(ppo), torch.device(device)
+        self.model = ActorCritic(obs_dim, act_dim, ppo["num_layers"], ppo["hidden_units"], ppo["activation"],
+                                 ppo["init_log_std"]).to(self.device)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=ppo["learning_rate"], eps=ppo["adam_eps"])
+        self.normalizer = RunningObsNormalizer(obs_dim, ppo["obs_clip"], ppo["normalize"])
+        self.return_stats = RunningObsNormalizer(1, clip=10.0, enabled=ppo["normalize_reward"])
+        self.env_steps = 0  # steps this policy has learned from
+        self.updates = 0
+
+    def state_dict(self):
+        return {"model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
+                "normalizer": self.normalizer.state_dict(), "return_stats": self.return_stats.state_dict(),
+                "env_steps": self.env_steps, "updates": self.updates, "ppo": self.ppo}
+
+    def load_state_dict(self, state, weights_only=False):
+        self.model.load_state_dict(state["model"])
+        self.normalizer.load_state_dict(state["normalizer"])
+        if weights_only:
+            return
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.return_stats.load_state_dict(state["return_stats"])
+        self.env_steps, self.updates = int(state["env_steps"]), int(state["updates"])
+
+
+# ================================================================================================
+# The trainer
+# ================================================================================================
+class MultiSkillTrainer:
+    """Every policy of a multi-skill run, the env, the controller and the counters: all a checkpoint
+    restores (module docstring). ``train_one_update()`` runs one round and returns its metrics row."""
+
+    def __init__(self, env, config, seed=0, device="cpu"):
+        self.env, self.config = env, config
+        self.table = check_multiskill(config)
+        self.ppo = dict(config["ppo"])
+        self.num_envs = env.num_envs
+        self.obs_dim = int(env.single_observation_space.shape[0])
+        self.act_dim = int(env.single_action_space.shape[0])
+        torch.manual_seed(seed)
+        np.random.seed(seed)
+        self.generator = torch.Generator().manual_seed(seed)  # action noise and minibatch order, all policies
+        self.names = policy_names(self.table)
+        self.policies = [SkillPolicy(name, self.obs_dim, self.act_dim, skill_ppo(config, name), device)
+                         for name in self.names]
+        self.owner_of_skill = policy_of_skill(self.table)
+        self.controller = make_controller(env, self.table, seed)
+        env.reset(seed=seed)
+        self.allowed = skills_at(self.table, 0)
+        assign_start_skills(env, self.controller, self.allowed)
+        self.obs = env.observation()
+        self.segment_length = np.zeros(self.num_envs, np.int64)
+        self.discounted_return = np.zeros(self.num_envs)
+        self.env_steps = 0
+        self.updates = 0  # rounds
+        self.best_return = -float("inf")
+        self.interrupted = None
+
+    def done(self):
+        return self.env_steps >= self.ppo["max_steps"]
+
+    def learning_rate(self, policy):
+        lr = policy.ppo["learning_rate"]
+        if policy.ppo["learning_rate_schedule"] == "linear":
+            lr *= max(1.0 - self.env_steps / self.ppo["max_steps"], 0.0)
+        return lr
+
+    def _schedule(self):
+        """The setup's skills for this round; a change moves agents off the skills no longer trained."""
+        allowed = skills_at(self.table, self.env_steps)
+        if allowed != self.allowed:
+            self.allowed = allowed
+            self.controller.set_allowed(allowed)
+
+    @torch.no_grad()
+    def collect(self, num_steps):
+        """``num_steps`` decisions of every agent, each acting with its active skill's policy. Returns
+        the (T, N) grid: raw observations, the observation after each step as the acting policy saw it
+        (``final_obs`` at a truncation), actions, rewards, the acting policy, termination, segment ends."""
+        env, n, policies = self.env, self.num_envs, self.policies
+        grid = {"obs": torch.zeros(num_steps, n, self.obs_dim), "next_obs": torch.zeros(num_steps, n, self.obs_dim),
+                "actions": torch.zeros(num_steps, n, self.act_dim), "log_probs": torch.zeros(num_steps, n),
+                "rewards": torch.zeros(num_steps, n), "owner": torch.zeros(num_steps, n, dtype=torch.long),
+                "skill": torch.zeros(num_steps, n, dtype=torch.long),
+                "terminated": torch.zeros(num_steps, n, dtype=torch.bool),
+                "segment_ends": torch.zeros(num_steps, n, dtype=torch.bool),
+                "discounted_returns": torch.zeros(num_steps, n, dtype=torch.float64)}
+        episode_returns, episode_lengths, falls, switches = [], [], 0, 0
+        speed_error = np.zeros((2, len(env.skills)))  # Σ |v_x − v̂| and the count, per skill
+        for t in range(num_steps):
+            skill = env.agent_skill.copy()
+            owner = self.owner_of_skill[skill]
+            obs = torch.from_numpy(self.obs)
+            noise = torch.randn((n, self.act_dim), generator=self.generator)
+            actions = torch.zeros(n, self.act_dim)
+            log_probs = torch.zeros(n)
+            for p in np.unique(owner):  # one forward pass per policy in play, never one per agent
+                rows = torch.from_numpy(np.flatnonzero(owner == p))
+                model = policies[p].model
+                mean = model.actor_mean(policies[p].normalizer.normalize(obs[rows]))
+                std = model.log_std.exp()
+                actions[rows] = mean + std * noise[rows]
+                log_probs[rows] = torch.distributions.Normal(mean, std).log_prob(actions[rows]).sum(-1)
+            next_obs, reward, term, trunc, info = env.step(actions.clamp(-1.0, 1.0).numpy())
+            term = np.asarray(term, bool)
+            trunc = np.asarray(trunc, bool) & ~term
+            done = term | trunc
+            seen_next = np.asarray(next_obs, np.float32).copy()  # s_{t+1} as the acting policy sees it
+            if trunc.any():
+                seen_next[trunc] = np.asarray(info["final_obs"], np.float32)[trunc]
+            switched = self.controller.decide(done)  # may hand agents to another skill, no reset
+            handed_over = self.owner_of_skill[env.agent_skill] != owner
+            self.discounted_return = self.discounted_return * self.ppo["gamma"] + np.asarray(reward, np.float64)
+            grid["discounted_returns"][t] = torch.from_numpy(self.discounted_return)
+            self.segment_length += 1
+            ends = done | handed_over | (self.segment_length >= self.ppo["time_horizon"])
+            self.segment_length[ends] = 0
+            self.discounted_return[done | handed_over] = 0.0
+            grid["obs"][t], grid["next_obs"][t] = obs, torch.from_numpy(seen_next)
+            grid["actions"][t], grid["log_probs"][t] = actions, log_probs
+            grid["rewards"][t] = torch.from_numpy(np.asarray(reward, np.float32))
+            grid["owner"][t], grid["skill"][t] = torch.from_numpy(owner), torch.from_numpy(skill)
+            grid["terminated"][t], grid["segment_ends"][t] = torch.from_numpy(term), torch.from_numpy(ends)
+            np.add.at(speed_error[0], skill, np.abs(info["pelvis_velocity"][:, 0] - info["target_velocity"]))
+            np.add.at(speed_error[1], skill, 1.0)
+            if np.any(info.get("_episode", False)):
+                mask = np.asarray(info["_episode"], bool)
+                episode_returns += np.asarray(info["episode"]["r"])[mask].tolist()
+                episode_lengths += np.asarray(info["episode"]["l"])[mask].tolist()
+            falls += int(np.sum(info["fell"]))
+            switches += int(switched.sum())
+            self.obs = env.observation()  # the targets as the controller set them
+        grid["segment_ends"][-1] = True  # the round ends every segment: bootstrap from V(s_T)
+        grid.update(episode_returns=episode_returns, episode_lengths=episode_lengths, falls=falls, switches=switches,
+                    speed_error=speed_error)
+        return grid
+
+    def train_one_update(self):
+        """One round: collect, then every policy with steps in it updates on its own steps."""
+        start = time.perf_counter()
+        self._schedule()
+        in_play = np.unique(self.owner_of_skill[[self.env.skills.index(name) for name in self.allowed]])
+        num_steps = max(1, math.ceil(self.ppo["buffer_size"] * len(in_play) / self.num_envs))
+        grid = self.collect(num_steps)
+        rollout_seconds = time.perf_counter() - start
+        start = time.perf_counter()
+        owner = grid["owner"]
+        values, next_values = torch.zeros_like(grid["rewards"]), torch.zeros_like(grid["rewards"])
+        rewards = grid["rewards"].clone()
+        for p, policy in enumerate(self.policies):
+            mask = owner == p
+            if not mask.any():
+                continue
+            norm = policy.normalizer.normalize
+            values[mask] = batched_values(policy.model, norm(grid["obs"][mask]))
+            next_values[mask] = batched_values(policy.model, norm(grid["next_obs"][mask]))
+            if policy.ppo["normalize_reward"]:  # each policy scales by the std of its own discounted returns
+                policy.return_stats.update(grid["discounted_returns"][mask].reshape(-1, 1))
+                scale = 1.0 / math.sqrt(float(policy.return_stats.var[0]) + 1e-8)
+                rewards[mask] = (rewards[mask] * scale).clamp(-10.0, 10.0)
+        advantages, returns = compute_gae(rewards, values, next_values, grid["terminated"], grid["segment_ends"],
+                                          self.ppo["gamma"], self.ppo["lambd"])
+        self.env_steps += num_steps * self.num_envs
+        self.updates += 1
+        episodes = grid["episode_returns"]
+        row = {"update": self.updates, "env_steps": self.env_steps, "episodes": len(episodes),
+               "mean_return": float(np.mean(episodes)) if episodes else float("nan"),
+               "mean_length": float(np.mean(grid["episode_lengths"])) if episodes else float("nan"),
+               "falls": grid["falls"], "switches": grid["switches"], "skills_in_training": len(self.allowed)}
+        for s, name in enumerate(self.env.skills):
+            total, count = grid["speed_error"][:, s]
+            row[f"{name}/steps"] = int(count)
+            row[f"{name}/speed_error"] = total / count if count else float("nan")
+            row[f"{name}/mean_reward"] = float(grid["rewards"][grid["skill"] == s].mean()) if count else float("nan")
+        for p, policy in enumerate(self.policies):
+            row.update(self._update_policy(p, policy, grid, advantages, returns, values))
+        update_seconds = time.perf_counter() - start
+        row.update(rollout_seconds=rollout_seconds, update_seconds=update_seconds,
+                   steps_per_second=num_steps * self.num_envs / (rollout_seconds + update_seconds))
+        return row
+
+    def _update_policy(self, p, policy, grid, advantages, returns, values):
+        """PPO on the steps policy ``p`` took (only those), then its normaliser; its metrics."""
+        mask = grid["owner"] == p
+        count = int(mask.sum())
+        prefix = f"{policy.name}/"
+        if count == 0:
+            return {prefix + "learned_steps": 0}
+        lr = self.learning_rate(policy)
+        for group in policy.optimizer.param_groups:
+            group["lr"] = lr
+        device = policy.device
+        batch = {"obs": policy.normalizer.normalize(grid["obs"][mask]).to(device),
+                 "actions": grid["actions"][mask].to(device), "log_probs": grid["log_probs"][mask].to(device),
+                 "advantages": advantages[mask].to(device), "returns": returns[mask].to(device),
+                 "values": values[mask].to(device)}
+        ppo = policy.ppo
+        policy.model.train()
+        stats = ppo_update(policy.model, policy.optimizer, batch, ppo["num_epoch"], min(ppo["batch_size"], count),
+                           ppo["epsilon"], ppo["beta"], ppo["value_loss_coef"], ppo["max_grad_norm"],
+                           ppo["clip_value_loss"], ppo["normalize_advantage"], self.generator)
+        policy.model.eval()
+        policy.normalizer.update(grid["obs"][mask])
+        policy.env_steps += count
+        policy.updates += 1
+        return {prefix + "learned_steps": count, prefix + "updates": policy.updates, prefix + "learning_rate": lr,
+                prefix + "policy_loss": stats.get("policy_loss", float("nan")),
+                prefix + "value_loss": stats.get("value_loss", float("nan")),
+                prefix + "approx_kl": stats.get("approx_kl", float("nan")),
+                prefix + "explained_variance": explained_variance(values[mask], returns[mask]),
+                prefix + "action_std": float(policy.model.log_std.detach().exp().mean()),
+                prefix + "nan_stopped": stats["nan_stopped"]}
+
+    # -- checkpoints: every policy, the env, the controller and the counters ---------------------
+    def state_dict(self):
+        return {"format": FORMAT, "policies": {policy.name: policy.state_dict() for policy in self.policies},
+                "controller": numpy_to_tensors(self.controller.state_dict()),
+                "env_state": numpy_to_tensors(self.env.get_state()), "generator": self.generator.get_state(),
+                "torch_rng": torch.get_rng_state(), "last_obs": torch.from_numpy(self.obs.copy()),
+                "segment_length": torch.from_numpy(self.segment_length.copy()),
+                "discounted_return": torch.from_numpy(self.discounted_return.copy()),
+                "allowed": list(self.allowed), "env_steps": self.env_steps, "updates": self.updates,
+                "best_return": self.best_return, "obs_dim": self.obs_dim, "act_dim": self.act_dim,
+                "num_envs": self.num_envs, "skills": list(self.env.skills)}
+
+    def load_state_dict(self, state):
+        missing = sorted(set(self.names) - set(state["policies"]))
+        if missing:
+            raise CheckpointError(f"the checkpoint has no policy for {missing}; it holds {sorted(state['policies'])}")
+        for policy in self.policies:
+            policy.load_state_dict(state["policies"][policy.name])
+        self.controller.load_state_dict(tensors_to_numpy(state["controller"]))
+        if int(state["num_envs"]) == self.num_envs:
+            self.env.set_state(tensors_to_numpy(state["env_state"]))
+            self.obs = state["last_obs"].numpy().copy()
+            self.segment_length = state["segment_length"].numpy().copy()
+            self.discounted_return = state["discounted_return"].numpy().copy()
+        self.generator.set_state(state["generator"])
+        torch.set_rng_state(state["torch_rng"])
+        self.allowed = tuple(state["allowed"])
+        self.env_steps, self.updates = int(state["env_steps"]), int(state["updates"])
+        self.best_return = float(state["best_return"])
+
+
+def save_checkpoint(path, trainer, config):
+    atomic_torch_save(dict(trainer.state_dict(), config=config, env="biped"), path)
+
+
+def load_checkpoint(path):
+    """A multi-skill checkpoint (``weights_only``), or CheckpointError in one line."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:
+        reason = str(error).strip().splitlines()[0][:120] if str(error).strip() else type(error).__name__
+        raise CheckpointError(f"checkpoint {str(path)!r} is corrupt or not an edubiped checkpoint ({reason})") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise CheckpointError(f"checkpoint {str(path)!r} is not a multi-skill checkpoint (format {FORMAT})")
+    return data
+
+
+def load_skill_policies(path_or_run, checkpoint="latest", results_dir="results", seed=0):
+    """{skill: TrainedPolicy} of a multi-skill run (the baseline: the same policy for every skill)."""
+    path = find_checkpoint(path_or_run, checkpoint, results_dir)
+    data = load_checkpoint(path)
+    config = data["config"]
+    table = config["multiskill"]
+    loaded = {}
+    for name, state in data["policies"].items():
+        ppo = state["ppo"]
+        model = ActorCritic(int(data["obs_dim"]), int(data["act_dim"]), ppo["num_layers"], ppo["hidden_units"],
+                            ppo["activation"])
+        model.load_state_dict(state["model"])
+        normalizer = RunningObsNormalizer(int(data["obs_dim"]))
+        normalizer.load_state_dict(state["normalizer"])
+        loaded[name] = TrainedPolicy(model, normalizer, {
+            "skill": name, "obs_dim": int(data["obs_dim"]), "act_dim": int(data["act_dim"]),
+            "env_steps": int(data["env_steps"]), "config": config, "env": "biped", "path": str(path)}, seed=seed)
+    names = policy_names(table)
+    return {skill: loaded[names[p]] for skill, p in zip(table["skills"], policy_of_skill(table))}
+
+
+def is_multiskill(config):
+    return "multiskill" in config
+
+
+# ================================================================================================
+# The run folder: like train_run's (config.toml, metrics.csv, checkpoints/, curriculum_<skill>.csv)
+# ================================================================================================
+def train_multiskill_run(config, run_dir, resume=False, initialize_from=None, echo=print, make_plots_at_end=True,
+                         stop_after_updates=None, stop_at_env_steps=None, progress=None):
+    """Train every policy of a multi-skill ``config`` into ``run_dir`` (as ``training.train_run``:
+    ``latest.pt`` after every round holds every policy; ``resume`` restores them all exactly). Returns
+    the trainer."""
+    from edubiped.rl.training import Terminated, _raise_terminated, apply_threads, prune_step_checkpoints
+
+    if initialize_from is not None:
+        raise ConfigError("--initialize-from is not available for a multi-skill run")
+    run_dir = Path(run_dir)
+    (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+    apply_threads(config)
+    seed = config["run"]["seed"]
+    env = make_multiskill_env(config, seed=seed)
+    trainer = MultiSkillTrainer(env, config, seed=seed, device=config["run"]["device"])
+    latest = run_dir / "checkpoints" / "latest.pt"
+    metrics = MetricsLog(run_dir / "metrics.csv")
+    monitors = {name: CurriculumMonitor(run_dir / f"curriculum_{name}.csv", controller.curriculum,
+                                        write_text=lambda path, text: atomic_write_text(path, text, RESUME_HINT))
+                for name, controller in env.curricula.items()}
+    if resume:
+        trainer.load_state_dict(load_checkpoint(latest))
+        metrics.load(keep_up_to_update=trainer.updates)
+        metrics.write()
+        for monitor in monitors.values():
+            monitor.load(up_to_env_step=env.total_steps)
+        echo(f"resuming {run_dir.name} at round {trainer.updates}, {trainer.env_steps} env steps")
+    else:
+        config_module.write_toml(config, run_dir / "config.toml")
+    interval = config["run"]["checkpoint_interval"]
+    this_call = 0
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous_handler = signal.signal(signal.SIGTERM, _raise_terminated) if main_thread else None
+    if progress is not None:
+        goal = config["ppo"]["max_steps"]
+        progress.start(total=min(goal, stop_at_env_steps) if stop_at_env_steps else goal, done=trainer.env_steps)
+    try:
+        while not trainer.done():
+            if stop_after_updates is not None and this_call >= stop_after_updates:
+                break
+            if stop_at_env_steps is not None and trainer.env_steps >= stop_at_env_steps:
+                break
+            steps_before = trainer.env_steps
+            row = trainer.train_one_update()
+            this_call += 1
+            for change in env.pop_curriculum_changes():
+                monitors[change["skill"]].record(change["env_step"], change["skill"], change)
+            for name, controller in env.curricula.items():
+                row[f"{name}/lesson"] = float(np.mean(controller.lessons()))
+            row["wall_seconds"] = (metrics.rows[-1]["wall_seconds"] if metrics.rows else 0.0) + \
+                row["rollout_seconds"] + row["update_seconds"]
+            improved = row["episodes"] > 0 and row["mean_return"] > trainer.best_return
+            if improved:
+                trainer.best_return = row["mean_return"]
+            metrics.append(row)
+            save_checkpoint(latest, trainer, config)
+            if improved:
+                save_checkpoint(run_dir / "checkpoints" / "best.pt", trainer, config)
+            if trainer.env_steps // interval > steps_before // interval:
+                save_checkpoint(run_dir / "checkpoints" / f"step_{trainer.env_steps}.pt", trainer, config)
+                prune_step_checkpoints(run_dir / "checkpoints", config["run"]["keep_checkpoints"])
+            line = progress_line(row, trainer, config["ppo"]["max_steps"])
+            if progress is not None:
+                progress.update(trainer.env_steps, line)
+            else:
+                echo(line)
+    except KeyboardInterrupt as stop:
+        trainer.interrupted = "SIGTERM" if isinstance(stop, Terminated) else "SIGINT"
+        echo(f"interrupted ({trainer.interrupted}): checkpoints/latest.pt holds round {trainer.updates}; "
+             "continue with --resume")
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous_handler)
+        env.close()
+        metrics.close()
+    return trainer
+
+
+def progress_line(row, trainer, max_steps):
+    ret = "n/a" if math.isnan(row["mean_return"]) else f"{row['mean_return']:.2f}"
+    per_policy = "  ".join(f"{name} {row.get(name + '/learned_steps', 0)} steps" for name in trainer.names)
+    errors = "  ".join(f"{name} |v-v̂| {row[name + '/speed_error']:.2f}" for name in trainer.env.skills
+                       if not math.isnan(row[name + "/speed_error"]))
+    return (f"round {row['update']:4d}  steps {row['env_steps']:>9d}/{max_steps}  {row['steps_per_second']:6.0f} "
+            f"steps/s  return {ret}  switches {row['switches']}  falls {row['falls']}  {per_policy}  {errors}")
