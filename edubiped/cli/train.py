@@ -100,7 +100,10 @@ def register(main, bench):
                         click.echo(f"note: resuming uses {run_dir / 'config.toml'}; ignored {', '.join(ignored)}")
                 # a bar on a terminal, each update's line with the ETA otherwise (edubiped/progress.py)
                 with Progress(unit="steps", desc=run_id) as progress:
-                    trainer = train_run(config, run_dir, resume=resume, initialize_from=initialize_from,
+                    from edubiped.rl.multiskill import is_multiskill, train_multiskill_run
+
+                    run = train_multiskill_run if is_multiskill(config) else train_run  # one policy or several
+                    trainer = run(config, run_dir, resume=resume, initialize_from=initialize_from,
                                         echo=progress.write, progress=progress)
         if trainer.interrupted:
             raise SystemExit(EXIT_CODES[trainer.interrupted])
@@ -115,7 +118,12 @@ def register(main, bench):
     @click.option("--stochastic", is_flag=True, help="Sample actions instead of using the mean.")
     @click.option("--results-dir", default="results", show_default=True, type=click.Path(file_okay=False))
     @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
-    def evaluate(run, episodes, seed, checkpoint, num_agents, stochastic, results_dir, as_json):
+    @click.option("--switching", is_flag=True,
+                  help="A multi-skill run under the heuristic input, a switch every 2-4 s (docs/multiskill.md); "
+                       "a multi-skill run is always evaluated so.")
+    @click.option("--seconds", default=60.0, show_default=True, type=click.FloatRange(min=0.1),
+                  help="With --switching: simulated seconds per episode.")
+    def evaluate(run, episodes, seed, checkpoint, num_agents, stochastic, results_dir, as_json, switching, seconds):
         """Evaluate a trained run: forward speed, distance, falls, episode length, reward terms."""
         from edubiped.progress import Progress, format_seconds
         from edubiped.rl.training import evaluate_run
@@ -125,8 +133,17 @@ def register(main, bench):
         # and stderr stay machine-readable).
         with one_line_errors(), Progress(unit="episodes", desc="evaluate", unit_scale=False,
                                          plain_every=None if as_json else 30.0) as progress:
-            result = evaluate_run(run_dir, episodes=episodes, seed=seed, checkpoint=checkpoint,
-                                  num_agents=num_agents, deterministic=not stochastic, progress=progress)
+            from edubiped.rl.multiskill import evaluate_switching, is_multiskill
+            from edubiped.rl.training import load_run_config
+
+            if is_multiskill(load_run_config(run_dir)):
+                result = evaluate_switching(run_dir, episodes=episodes, seconds=seconds, seed=seed,
+                                            checkpoint=checkpoint, deterministic=not stochastic)
+            elif switching:
+                raise click.UsageError(f"--switching needs a multi-skill run; {run_dir} trains one skill")
+            else:
+                result = evaluate_run(run_dir, episodes=episodes, seed=seed, checkpoint=checkpoint,
+                                      num_agents=num_agents, deterministic=not stochastic, progress=progress)
         if as_json:
             clean = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in result.items()}
             click.echo(json.dumps(clean))

@@ -540,3 +540,78 @@ def progress_line(row, trainer, max_steps):
                        if not math.isnan(row[name + "/speed_error"]))
     return (f"round {row['update']:4d}  steps {row['env_steps']:>9d}/{max_steps}  {row['steps_per_second']:6.0f} "
             f"steps/s  return {ret}  switches {row['switches']}  falls {row['falls']}  {per_policy}  {errors}")
+
+
+# ================================================================================================
+# Evaluation under heuristic switching, unassisted
+# ================================================================================================
+SETTLE_TOLERANCE = 0.1  # m/s: settled after a switch once the 1 s mean speed is this close to the new target
+
+
+def evaluate_switching(run_dir, episodes=10, seconds=60.0, interval=(2.0, 4.0), seed=10_000, checkpoint="latest",
+                       switch_at=None, deterministic=True):
+    """Run a multi-skill run's policies unassisted under the heuristic input, a switch every
+    t ~ U(interval) s per agent (with the run's own switch timing, or ``switch_at``), ``episodes``
+    agents for ``seconds`` s each (an agent that falls starts again and goes on). Returns a dict:
+    switches, falls, ``falls_per_100_switches``; per skill ``<skill>/speed_error``, the mean over its
+    decisions of |v̄ − v̂| (v̄: forward speed averaged over the last second, m/s); ``settle_seconds``,
+    the mean time from a switch until |v̄ − v̂_new| < 0.1 m/s, over the switches that settled before
+    the next switch or a fall, and ``settled_fraction``, their share."""
+    from edubiped.rl.training import load_run_config
+
+    run_dir = Path(run_dir)
+    config = load_run_config(run_dir)
+    table = check_multiskill(config)
+    policies = load_skill_policies(run_dir, checkpoint)
+    probe_dt = config["env"].get("physics_dt", 0.005) * config["env"].get("decision_period", 6)
+    steps = max(1, round(seconds / probe_dt))
+    env = make_multiskill_env(config, seed=seed, num_agents=episodes, assisted=False, episode_steps=steps)
+    controller = make_controller(env, table, seed, interval=interval, switch_at=switch_at)
+    obs, _ = env.reset(seed=seed)
+    assign_start_skills(env, controller, table["skills"])
+    obs = env.observation()
+    n, dt, window = env.num_envs, env.control_dt, max(1, round(1.0 / env.control_dt))
+    speeds = np.zeros((n, window))  # the last second of forward speeds, a ring
+    since_switch, settling = np.zeros(n), np.zeros(n, bool)
+    settle_times, unsettled, falls = [], 0, 0
+    error_sum, error_count = np.zeros(len(env.skills)), np.zeros(len(env.skills))
+    by_skill = [policies[name] for name in env.skills]
+    for t in range(steps):
+        actions = np.zeros((n, env.single_action_space.shape[0]))
+        for s in np.unique(env.agent_skill):
+            rows = env.agent_skill == s
+            actions[rows] = by_skill[s].act(obs[rows], deterministic)
+        obs, _, terminated, truncated, info = env.step(actions)
+        done = np.asarray(terminated) | np.asarray(truncated)
+        speeds[:, t % window] = info["pelvis_velocity"][:, 0]
+        filled = min(t + 1, window)
+        mean_speed = speeds[:, :filled].mean(axis=1)
+        error = np.abs(mean_speed - info["target_velocity"])
+        np.add.at(error_sum, env.agent_skill, error)
+        np.add.at(error_count, env.agent_skill, 1.0)
+        since_switch += dt
+        settled_now = settling & (error < SETTLE_TOLERANCE)
+        settle_times += since_switch[settled_now].tolist()
+        settling &= ~settled_now
+        falls += int(np.sum(info["fell"]))
+        unsettled += int(np.sum(settling & done))
+        settling &= ~done
+        speeds[done] = 0.0
+        switched = controller.decide(done)
+        unsettled += int(np.sum(settling & switched))
+        settling |= switched
+        since_switch[switched] = 0.0
+        obs = env.observation()
+    env.close()
+    unsettled += int(settling.sum())
+    switches = controller.switches
+    result = {"run": run_dir.name, "episodes": episodes, "seconds": seconds, "switches": switches, "falls": falls,
+              "falls_per_100_switches": 100.0 * falls / switches if switches else float("nan"),
+              "settle_seconds": float(np.mean(settle_times)) if settle_times else float("nan"),
+              "settled_fraction": len(settle_times) / (len(settle_times) + unsettled)
+              if settle_times or unsettled else float("nan"),
+              "timed_out_switches": controller.timed_out, "policy": table["policy"],
+              "env_steps_trained": int(by_skill[0].metadata["env_steps"])}
+    for s, name in enumerate(env.skills):
+        result[f"{name}/speed_error"] = float(error_sum[s] / error_count[s]) if error_count[s] else float("nan")
+    return result
