@@ -3,9 +3,10 @@
 A ``ControllerAgent`` holds an *input* that proposes, at every decision, a skill and a target speed:
 
 - ``PlayerInput``, the paper's Player Brain: the viewer's speed axis v (m/s) as the speed parameter.
-  |v| < ``stand_threshold`` selects the skill whose speed range holds 0 (stand); otherwise the skill
-  whose speed range lies nearest v (walk for v > 0; a backwards walk, if one is added, for v < 0),
-  with the target v clipped into that range.
+  |v| < ``stand_threshold`` selects the skill whose speed range holds 0 (stand); otherwise, of the
+  skills that move on the side of 0 that v is (walk for v > 0; a backwards walk, if one is added,
+  for v < 0; stand if none does), the one whose speed range lies nearest v, with the target v
+  clipped into that range.
 - ``HeuristicInput``, the paper's Heuristic Brain with its DecisionHeuristic: at each decision, with
   probability p, switch to another skill (uniformly among the others allowed), the target speed
   drawn as v̂ ~ U(low, high) of that skill's speed range. A switch then comes after a geometric
@@ -90,11 +91,13 @@ class PlayerInput:
 
     def choose(self, speed):
         """(skill name, target speed in m/s) for the speed axis at ``speed`` (m/s)."""
-        if abs(speed) < self.stand_threshold:
+        # the moving skills on the asked side of 0 (forward or backward)
+        same_side = [i for i in self._moving if np.sign(self.ranges[i].sum()) == np.sign(speed)]
+        if abs(speed) < self.stand_threshold or not same_side:
             index = self._still
-        else:  # the moving skill whose range lies nearest the asked speed
-            distance = [max(self.ranges[i, 0] - speed, speed - self.ranges[i, 1], 0.0) for i in self._moving]
-            index = self._moving[int(np.argmin(distance))]
+        else:  # of those, the one whose range lies nearest the asked speed
+            distance = [max(self.ranges[i, 0] - speed, speed - self.ranges[i, 1], 0.0) for i in same_side]
+            index = same_side[int(np.argmin(distance))]
         low, high = self.ranges[index]
         return self.skills[index], float(np.clip(speed, low, high))
 
@@ -202,6 +205,25 @@ class ControllerAgent:
         for name in skills:
             check_choice("skill", name, self.env.skills)
         self.allowed = np.array(sorted(self.env.skills.index(name) for name in skills))
+
+    def move_to_allowed(self):
+        """Now: every agent on a skill no longer allowed to an allowed one (in turn over them), with a
+        target from that skill's range (between two training stages). Returns the mask of those moved."""
+        moved = ~np.isin(self.env.agent_skill, self.allowed)
+        agents = np.flatnonzero(moved)
+        if self.scope == "global":
+            new = np.full(len(agents), self.allowed[0])
+        else:
+            new = self.allowed[np.arange(len(agents)) % len(self.allowed)]
+        for index in np.unique(new):
+            chosen = agents[new == index]
+            if hasattr(self.source, "draw_targets"):
+                target = self.source.draw_targets(np.full(len(chosen), index))
+            else:
+                target = None
+            self.env.set_skill(chosen, self.env.skills[index], target)
+        self.pending[moved] = -1
+        return moved
 
     def start(self):
         """After a reset: no request pending, the feet as they are."""

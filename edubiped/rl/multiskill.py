@@ -232,11 +232,14 @@ class MultiSkillTrainer:
         return lr
 
     def _schedule(self):
-        """The setup's skills for this round; a change moves agents off the skills no longer trained."""
+        """The setup's skills for this round; a change moves agents off the skills no longer trained
+        (between rounds, where every segment ends anyway)."""
         allowed = skills_at(self.table, self.env_steps)
         if allowed != self.allowed:
             self.allowed = allowed
             self.controller.set_allowed(allowed)
+            self.controller.move_to_allowed()
+            self.obs = self.env.observation()
 
     @torch.no_grad()
     def collect(self, num_steps):
@@ -310,22 +313,7 @@ class MultiSkillTrainer:
         grid = self.collect(num_steps)
         rollout_seconds = time.perf_counter() - start
         start = time.perf_counter()
-        owner = grid["owner"]
-        values, next_values = torch.zeros_like(grid["rewards"]), torch.zeros_like(grid["rewards"])
-        rewards = grid["rewards"].clone()
-        for p, policy in enumerate(self.policies):
-            mask = owner == p
-            if not mask.any():
-                continue
-            norm = policy.normalizer.normalize
-            values[mask] = batched_values(policy.model, norm(grid["obs"][mask]))
-            next_values[mask] = batched_values(policy.model, norm(grid["next_obs"][mask]))
-            if policy.ppo["normalize_reward"]:  # each policy scales by the std of its own discounted returns
-                policy.return_stats.update(grid["discounted_returns"][mask].reshape(-1, 1))
-                scale = 1.0 / math.sqrt(float(policy.return_stats.var[0]) + 1e-8)
-                rewards[mask] = (rewards[mask] * scale).clamp(-10.0, 10.0)
-        advantages, returns = compute_gae(rewards, values, next_values, grid["terminated"], grid["segment_ends"],
-                                          self.ppo["gamma"], self.ppo["lambd"])
+        advantages, returns, values = self.advantages(grid)
         self.env_steps += num_steps * self.num_envs
         self.updates += 1
         episodes = grid["episode_returns"]
@@ -344,6 +332,30 @@ class MultiSkillTrainer:
         row.update(rollout_seconds=rollout_seconds, update_seconds=update_seconds,
                    steps_per_second=num_steps * self.num_envs / (rollout_seconds + update_seconds))
         return row
+
+    def advantages(self, grid, update_return_stats=True):
+        """(advantages, value targets, values), each (T, N), of a collected grid: every step valued by
+        the critic of the policy that acted, V_{p_t}(s_t) and V_{p_t}(s_{t+1}), rewards scaled by that
+        policy's return scale, then one ``compute_gae`` (module docstring)."""
+        owner = grid["owner"]
+        values, next_values = torch.zeros_like(grid["rewards"]), torch.zeros_like(grid["rewards"])
+        rewards = grid["rewards"].clone()
+        for p, policy in enumerate(self.policies):
+            mask = owner == p
+            if not mask.any():
+                continue
+            norm = policy.normalizer.normalize
+            values[mask] = batched_values(policy.model, norm(grid["obs"][mask]))
+            next_values[mask] = batched_values(policy.model, norm(grid["next_obs"][mask]))
+            if policy.ppo["normalize_reward"]:  # each policy scales by the std of its own discounted returns
+                if update_return_stats:
+                    policy.return_stats.update(grid["discounted_returns"][mask].reshape(-1, 1))
+                scale = 1.0 / math.sqrt(float(policy.return_stats.var[0]) + 1e-8)
+                rewards[mask] = (rewards[mask] * scale).clamp(-10.0, 10.0)
+        grid["scaled_rewards"], grid["next_values"] = rewards, next_values
+        advantages, returns = compute_gae(rewards, values, next_values, grid["terminated"], grid["segment_ends"],
+                                          self.ppo["gamma"], self.ppo["lambd"])
+        return advantages, returns, values
 
     def _update_policy(self, p, policy, grid, advantages, returns, values):
         """PPO on the steps policy ``p`` took (only those), then its normaliser; its metrics."""
