@@ -27,7 +27,8 @@ def test_a_tiny_experiment_runs_summarises_and_resumes(tmp_path):
     again = []
     run_experiment("curriculum", steps=1024, seeds=1, results_dir=tmp_path, eval_every=512, eval_episodes=2,
                    eval_seconds=0.3, echo=again.append, extra_overrides=TINY)
-    assert not any("survive" in line for line in again)  # everything was done: nothing trained again
+    assert not any(line.startswith("[") for line in again)  # everything was done: nothing trained again
+    assert again[-3].startswith("done:") and "seeds walk unassisted" in again[-1]  # the summary's headline
 
 
 def test_an_unknown_experiment_is_a_usage_error():
@@ -51,3 +52,18 @@ def test_a_resumed_run_keeps_its_own_config(tmp_path):
     assert own["curriculum"]["milestone_time"] != 9.0 and own["ppo"]["max_steps"] == 512
     evals = list(csv.DictReader(open(tmp_path / "curriculum" / "curriculum" / "seed_0" / "eval.csv")))
     assert [int(float(row["env_steps"])) for row in evals] == [512, 1024]
+
+
+def test_progress_counts_the_slices_and_ends_with_the_headline(tmp_path):
+    import io
+
+    from edubiped.progress import Progress
+
+    out = io.StringIO()
+    progress = Progress(unit="slices", desc="experiment curriculum", stream=out, message_stream=out,
+                        interactive=False, unit_scale=False)
+    run_experiment("curriculum", steps=512, seeds=1, results_dir=tmp_path, eval_every=512, eval_episodes=1,
+                   eval_seconds=0.3, extra_overrides=TINY, progress=progress)
+    text = out.getvalue()
+    assert "[1/2] curriculum seed 0" in text and "[2/2] no_curriculum seed 0" in text and "left" in text
+    assert "done:" in text and "no_curriculum: 0/1 seeds walk unassisted" in text

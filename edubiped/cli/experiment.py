@@ -27,6 +27,7 @@ def register(main, bench):
         curriculum: the walk skill with and without the Balance Assistant curriculum.
         Run the same command again to resume an interrupted experiment.
         """
+        from edubiped.progress import Progress
         from edubiped.rl.experiment import run_experiment
         from edubiped.rl.training import EXIT_CODES
 
@@ -34,7 +35,8 @@ def register(main, bench):
             try:
                 run_experiment(name, steps=steps, seeds=seeds, run_id=run_id, results_dir=results_dir,
                                eval_every=eval_every, eval_episodes=eval_episodes, eval_seconds=eval_seconds,
-                               echo=click.echo, extra_overrides=overrides)
+                               echo=click.echo, extra_overrides=overrides,
+                               progress=Progress(unit="slices", desc=f"experiment {name}", unit_scale=False))
             except KeyboardInterrupt:
                 click.echo("interrupted: every finished slice is kept; run the same command to resume")
                 raise SystemExit(EXIT_CODES["SIGINT"]) from None

@@ -84,9 +84,12 @@ def _write_rows(path, rows, columns):
 
 
 def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="results", eval_every=250_000,
-                   eval_episodes=5, eval_seconds=20.0, survive_fraction=0.8, echo=print, extra_overrides=()):
+                   eval_episodes=5, eval_seconds=20.0, survive_fraction=0.8, echo=print, extra_overrides=(),
+                   progress=None):
     """Train and evaluate every arm and seed of experiment ``name`` (module docstring); returns the
-    summary rows. Resumes what an earlier call with the same arguments left."""
+    summary rows. Resumes what an earlier call with the same arguments left. ``progress`` (an
+    ``edubiped.progress.Progress``, optional) counts the slices and says how long is left; without it
+    each slice's line goes to ``echo``."""
     if name not in EXPERIMENTS:
         raise config_module.ConfigError(f"unknown experiment {name!r}; valid: {', '.join(EXPERIMENTS)}")
     spec = EXPERIMENTS[name]
@@ -95,6 +98,11 @@ def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="res
     trials = [(arm, seed) for seed in range(seeds) for arm in spec["arms"]]
     started, slices_done, trained, slices_total = time.perf_counter(), 0, 0, len(points) * len(trials)
     noted = set()  # runs whose resume with their own config was reported
+    if progress is not None:
+        echo = progress.write
+        progress.start(total=slices_total, done=sum(
+            any(int(row["env_steps"]) >= point for row in _read_rows(root / arm / f"seed_{seed}" / "eval.csv"))
+            for point in points for arm, seed in trials))
     echo(f"experiment {name}: {len(spec['arms'])} arms x {seeds} seeds, {steps:,} env steps each, "
          f"unassisted evaluation every {eval_every:,} steps ({eval_episodes} episodes of {eval_seconds:g} s) "
          f"into {root}/")
@@ -124,13 +132,24 @@ def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="res
                 _write_rows(run_dir / "eval.csv", evals + [result], EVAL_COLUMNS)
             slices_done += 1
             trained += 1
-            elapsed = time.perf_counter() - started
-            echo(f"[{slices_done}/{slices_total}] {arm} seed {seed} at {trainer.env_steps:,} steps: unassisted "
-                 f"{result['survived']}/{eval_episodes} survive {eval_seconds:g} s, time alive "
-                 f"{result['mean_time_alive']:.1f} s, speed {result['mean_forward_speed']:.2f} m/s "
-                 f"(about {elapsed / trained * (slices_total - slices_done) / 60:.0f} min left)")
+            line = (f"[{slices_done}/{slices_total}] {arm} seed {seed} at {trainer.env_steps:,} steps: unassisted "
+                    f"{result['survived']}/{eval_episodes} survive {eval_seconds:g} s, time alive "
+                    f"{result['mean_time_alive']:.1f} s, speed {result['mean_forward_speed']:.2f} m/s")
+            if progress is not None:
+                progress.update(slices_done, line)
+            else:
+                elapsed = time.perf_counter() - started
+                echo(f"{line} (about {elapsed / trained * (slices_total - slices_done) / 60:.0f} min left)")
         summary = summarise(root, spec, seeds, eval_episodes, survive_fraction)
-    echo(f"done: {root}/summary.md")
+    headline = [f"  {row['arm']}: {row['seeds_walking']}/{row['seeds']} seeds walk unassisted; at "
+                f"{row['env_steps'] / 1e6:.2f}M steps {row['final_survived_mean']:.1f}/{eval_episodes} survive "
+                f"{eval_seconds:g} s at {row['final_mean_forward_speed_mean']:.2f} m/s" for row in summary]
+    lines = [f"done: {root}/summary.md (curves.png beside it)", *headline]
+    if progress is not None:
+        progress.close(lines)
+    else:
+        for line in lines:
+            echo(line)
     return summary
 
 
