@@ -8,7 +8,7 @@ def register(main, bench):
     """Add ``experiment`` to the top-level group ``main``."""
 
     @main.command()
-    @click.argument("name", type=click.Choice(["curriculum"]))
+    @click.argument("name", type=click.Choice(["curriculum", "multiskill"]))
     @click.option("--steps", default=3_000_000, show_default=True, type=click.IntRange(min=1),
                   help="Env steps per run (each arm, each seed).")
     @click.option("--seeds", default=3, show_default=True, type=click.IntRange(min=1), help="Seeds 0..S-1.")
@@ -16,8 +16,10 @@ def register(main, bench):
     @click.option("--results-dir", default="results", show_default=True, type=click.Path(file_okay=False))
     @click.option("--eval-every", default=250_000, show_default=True, type=click.IntRange(min=1),
                   help="Env steps between unassisted evaluations.")
-    @click.option("--eval-episodes", default=5, show_default=True, type=click.IntRange(min=1))
-    @click.option("--eval-seconds", default=20.0, show_default=True, type=click.FloatRange(min=0.1))
+    @click.option("--eval-episodes", default=None, type=click.IntRange(min=1),
+                  help="Episodes per evaluation (default: curriculum 5, multiskill 10).")
+    @click.option("--eval-seconds", default=None, type=click.FloatRange(min=0.1),
+                  help="Seconds per evaluation episode (default: curriculum 20, multiskill 60).")
     @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
                   help="Override a config key in every arm, e.g. --set env.num_agents=8.")
     def experiment(name, steps, seeds, run_id, results_dir, eval_every, eval_episodes, eval_seconds, overrides):
@@ -25,6 +27,8 @@ def register(main, bench):
         it goes, and compare (results/RUN_ID/summary.md, curves.png).
 
         curriculum: the walk skill with and without the Balance Assistant curriculum.
+        multiskill: stand and walk as two policies against one policy with a switched reward, switches
+        timed to a foot event, one input for all agents (docs/multiskill.md).
         Run the same command again to resume an interrupted experiment.
         """
         from edubiped.progress import Progress

@@ -31,6 +31,9 @@ from edubiped.rl.training import load_run_config, prepare_run_dir, train_run
 #: Each experiment: the shipped config it trains and its arms, {arm: [--set overrides]}.
 EXPERIMENTS = {
     "curriculum": {"config": "walk", "arms": {"curriculum": [], "no_curriculum": ["curriculum.enabled=false"]}},
+    # stand and walk: two policies against one with a switched reward (its own runner and evaluation)
+    "multiskill": {"config": "multiskill", "arms": "edubiped.rl.multiskill_experiment.ARMS", "eval_episodes": 10,
+                   "eval_seconds": 60.0, "run": "edubiped.rl.multiskill_experiment.run_multiskill_experiment"},
 }
 EVAL_COLUMNS = ("env_steps", "episodes", "survived", "falls", "mean_time_alive", "mean_forward_speed",
                 "target_velocity", "mean_abs_drift", "wall_seconds")
@@ -93,6 +96,18 @@ def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="res
     if name not in EXPERIMENTS:
         raise config_module.ConfigError(f"unknown experiment {name!r}; valid: {', '.join(EXPERIMENTS)}")
     spec = EXPERIMENTS[name]
+    eval_episodes = eval_episodes or spec.get("eval_episodes", 5)  # None: the experiment's own
+    eval_seconds = eval_seconds or spec.get("eval_seconds", 20.0)
+    if "run" in spec:  # an experiment with its own runner, named by module path (imported only when run)
+        import importlib
+
+        def load(dotted):
+            module, attribute = dotted.rsplit(".", 1)
+            return getattr(importlib.import_module(module), attribute)
+
+        return load(spec["run"])(name, dict(spec, arms=load(spec["arms"])), steps=steps, seeds=seeds, run_id=run_id,
+                                 results_dir=results_dir, eval_every=eval_every, eval_episodes=eval_episodes,
+                                 eval_seconds=eval_seconds, echo=echo, extra_overrides=extra_overrides)
     root = Path(results_dir) / (run_id or name)
     points = list(range(eval_every, steps, eval_every)) + [steps]
     trials = [(arm, seed) for seed in range(seeds) for arm in spec["arms"]]
