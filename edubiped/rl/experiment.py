@@ -107,7 +107,8 @@ def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="res
 
         return load(spec["run"])(name, dict(spec, arms=load(spec["arms"])), steps=steps, seeds=seeds, run_id=run_id,
                                  results_dir=results_dir, eval_every=eval_every, eval_episodes=eval_episodes,
-                                 eval_seconds=eval_seconds, echo=echo, extra_overrides=extra_overrides)
+                                 eval_seconds=eval_seconds, echo=echo, extra_overrides=extra_overrides,
+                                 progress=progress)
     root = Path(results_dir) / (run_id or name)
     points = list(range(eval_every, steps, eval_every)) + [steps]
     trials = [(arm, seed) for seed in range(seeds) for arm in spec["arms"]]
