@@ -12,6 +12,7 @@ EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
     ("drop_biped.py", ["--seconds", "0.5"], None),
     ("walk_with_the_shipped_policy.py", ["--seconds", "3"], None),
     ("assisted_and_alone.py", ["--seconds", "1", "--agents", "2"], ["helped at scale 0.6: up", "alone: up"]),
+    ("walk_backwards.py", ["--seconds", "0.5"], ["-> skill 'walk_backwards'", "trains 3 policies"]),
 ])
 def test_example_runs(script, args, expect):
     result = subprocess.run([sys.executable, str(EXAMPLES / script), *args], capture_output=True,
