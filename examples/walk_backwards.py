@@ -44,8 +44,9 @@ def main():
     for _ in range(round(args.seconds / env.control_dt)):
         _, reward, *_ = env.step(np.zeros((3, 14)))
         totals += reward
+    targets = env.observation()[:, OBSERVATION_SLICES["target_velocity"]][:, 0]
     for agent, name in enumerate(env.active_skills()):
-        print(f"agent {agent} ({name}, target {env.observation()[agent, OBSERVATION_SLICES["target_velocity"]][0]:+.1f} m/s) standing still for "
+        print(f"agent {agent} ({name}, target {targets[agent]:+.1f} m/s) standing still for "
               f"{args.seconds:g} s: return {totals[agent]:.1f}")
 
     config = load_config("multiskill", ['multiskill.skills=["stand", "walk", "walk_backwards"]'])
