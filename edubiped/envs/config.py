@@ -45,8 +45,8 @@ def config_table():
     (docs/environment.md holds a copy; a test checks)."""
     rows = ["| key | default | per skill | valid |", "|---|---|---|---|"]
     for key, default in COMMON_DEFAULTS.items():
-        per_skill = ", ".join(f"{skill}: `{values[key]!r}`" for skill, values in SKILL_DEFAULTS.items()
-                              if key in values and key != "reward")
+        per_skill = ", ".join(f"{skill}: `{SKILL_DEFAULTS[skill][key]!r}`" for skill in SKILLS  # the shipped ones
+                              if key in SKILL_DEFAULTS[skill] and key != "reward")
         if key == "reward":
             per_skill = "each skill's weights (the reward table)"
         rows.append(f"| `{key}` | `{default!r}` | {per_skill} | {ENV_KEYS[key][3]} |")
