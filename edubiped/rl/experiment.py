@@ -17,16 +17,20 @@ time alive, forward speed, falls and sideways drift.
 import csv
 import math
 import time
+from contextlib import ExitStack
 from pathlib import Path
 
 import numpy as np
 
 from edubiped import config as config_module
+from edubiped.cluster.runners import make_runner
+from edubiped.cluster.schedule import TrialPlan, run_trials
+from edubiped.cluster.trial import SliceTask
 from edubiped.files import atomic_write_text
 from edubiped.rl.checkpoints import load_policy
 from edubiped.rl.metrics import read_metrics
 from edubiped.rl.runlock import RunLock
-from edubiped.rl.training import load_run_config, prepare_run_dir, train_run
+from edubiped.rl.training import load_run_config
 
 #: Each experiment: the shipped config it trains and its arms, {arm: [--set overrides]}.
 EXPERIMENTS = {
@@ -73,6 +77,16 @@ def evaluate_unassisted(run_dir, episodes=5, seconds=20.0, seed=10_000):
             "mean_abs_drift": float(np.mean(np.abs(end[:, 1])))}
 
 
+def evaluate_slice(run_dir, env_steps, episodes=5, seconds=20.0):
+    """After a slice (``edubiped.cluster.trial.SliceTask.after``): evaluate unassisted, append the row
+    to the run's ``eval.csv`` (with the env steps and the run's own training time so far, across
+    resumes, from ``metrics.csv``) and return it."""
+    result = evaluate_unassisted(run_dir, episodes, seconds)
+    result.update(env_steps=env_steps, wall_seconds=read_metrics(run_dir)[-1]["wall_seconds"])
+    _write_rows(Path(run_dir) / "eval.csv", _read_rows(Path(run_dir) / "eval.csv") + [result], EVAL_COLUMNS)
+    return result
+
+
 def _read_rows(path):
     if not Path(path).exists():
         return []
@@ -88,16 +102,21 @@ def _write_rows(path, rows, columns):
 
 def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="results", eval_every=250_000,
                    eval_episodes=5, eval_seconds=20.0, survive_fraction=0.8, echo=print, extra_overrides=(),
-                   progress=None):
+                   progress=None, ray_address=None, parallel=1, cpus_per_trial=1, retries=2):
     """Train and evaluate every arm and seed of experiment ``name`` (module docstring); returns the
     summary rows. Resumes what an earlier call with the same arguments left. ``progress`` (an
     ``edubiped.progress.Progress``, optional) counts the slices and says how long is left; without it
-    each slice's line goes to ``echo``."""
+    each slice's line goes to ``echo``. Where the slices run (``edubiped.cluster.runners.make_runner``):
+    here one after another (default), ``parallel`` side by side, or Ray tasks at ``ray_address``
+    ("" = Ray's default) of ``cpus_per_trial`` CPUs each; a failed slice is tried ``retries`` more times."""
     if name not in EXPERIMENTS:
         raise config_module.ConfigError(f"unknown experiment {name!r}; valid: {', '.join(EXPERIMENTS)}")
     spec = EXPERIMENTS[name]
     eval_episodes = eval_episodes or spec.get("eval_episodes", 5)  # None: the experiment's own
     eval_seconds = eval_seconds or spec.get("eval_seconds", 20.0)
+    if "run" in spec and (ray_address is not None or parallel > 1):
+        raise config_module.ConfigError(f"experiment {name!r} runs on this machine only, one trial at a time "
+                                        "(no --ray or --parallel yet)")
     if "run" in spec:  # an experiment with its own runner, named by module path (imported only when run)
         import importlib
 
@@ -112,55 +131,70 @@ def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="res
     root = Path(results_dir) / (run_id or name)
     points = list(range(eval_every, steps, eval_every)) + [steps]
     trials = [(arm, seed) for seed in range(seeds) for arm in spec["arms"]]
-    started, slices_done, trained, slices_total = time.perf_counter(), 0, 0, len(points) * len(trials)
+
+    def overrides_of(arm, seed):
+        return [*spec["arms"][arm], *extra_overrides, f"run.seed={seed}", f"ppo.max_steps={steps}"]
+
+    for arm, seed in trials:  # every arm's configuration checked before anything trains (a ConfigError)
+        config_module.load_config(spec["config"], overrides_of(arm, seed))
     noted = set()  # runs whose resume with their own config was reported
+
+    def plan(arm, seed):
+        run_dir = root / arm / f"seed_{seed}"
+        evals = _read_rows(run_dir / "eval.csv")
+
+        def make_task(point):
+            config = config_module.load_config(spec["config"], overrides_of(arm, seed))
+            if (run_dir / "checkpoints" / "latest.pt").exists():
+                config = _config_to_resume(run_dir, config, echo if run_dir not in noted else None)
+                noted.add(run_dir)
+            return SliceTask(f"{arm}/seed_{seed}", config, point, after=(
+                "edubiped.rl.experiment:evaluate_slice", {"episodes": eval_episodes, "seconds": eval_seconds}))
+
+        left = [point for point in points if not any(int(row["env_steps"]) >= point for row in evals)]
+        return TrialPlan(f"{arm}/seed_{seed}", run_dir, left, make_task)
+
+    plans = [plan(arm, seed) for arm, seed in trials]
+    slices_total = len(points) * len(trials)
+    started, trained = time.perf_counter(), 0
+    slices_done = slices_total - sum(len(p.points) for p in plans)
     if progress is not None:
         echo = progress.write
-        progress.start(total=slices_total, done=sum(
-            any(int(row["env_steps"]) >= point for row in _read_rows(root / arm / f"seed_{seed}" / "eval.csv"))
-            for point in points for arm, seed in trials))
+        progress.start(total=slices_total, done=slices_done)
+    runner = make_runner(ray_address, parallel, cpus_per_trial, echo)  # after the checks: Ray may take a while
     echo(f"experiment {name}: {len(spec['arms'])} arms x {seeds} seeds, {steps:,} env steps each, "
          f"unassisted evaluation every {eval_every:,} steps ({eval_episodes} episodes of {eval_seconds:g} s) "
-         f"into {root}/")
-    for point in points:
-        for arm, seed in trials:
-            run_dir = root / arm / f"seed_{seed}"
-            evals = _read_rows(run_dir / "eval.csv")
-            if any(int(row["env_steps"]) >= point for row in evals):
-                slices_done += 1
-                continue
-            overrides = [*spec["arms"][arm], *extra_overrides, f"run.seed={seed}", f"ppo.max_steps={steps}"]
-            config = config_module.load_config(spec["config"], overrides)
-            with RunLock(run_dir, echo=echo, command=f"edubiped experiment {name}"):
-                resume = (run_dir / "checkpoints" / "latest.pt").exists()
-                if resume:
-                    config = _config_to_resume(run_dir, config, echo if run_dir not in noted else None)
-                    noted.add(run_dir)
-                else:
-                    prepare_run_dir(run_dir.parent, run_dir.name, force=True)
-                trainer = train_run(config, run_dir, resume=resume, echo=lambda line: None, make_plots_at_end=False,
-                                    stop_at_env_steps=point)
-                if trainer.interrupted:
-                    raise KeyboardInterrupt
-                result = evaluate_unassisted(run_dir, eval_episodes, eval_seconds)
-                # the run's own training time so far (metrics.csv's, across resumes)
-                result.update(env_steps=trainer.env_steps, wall_seconds=read_metrics(run_dir)[-1]["wall_seconds"])
-                _write_rows(run_dir / "eval.csv", evals + [result], EVAL_COLUMNS)
-            slices_done += 1
-            trained += 1
-            line = (f"[{slices_done}/{slices_total}] {arm} seed {seed} at {trainer.env_steps:,} steps: unassisted "
-                    f"{result['survived']}/{eval_episodes} survive {eval_seconds:g} s, time alive "
-                    f"{result['mean_time_alive']:.1f} s, speed {result['mean_forward_speed']:.2f} m/s")
-            if progress is not None:
-                progress.update(slices_done, line)
-            else:
-                elapsed = time.perf_counter() - started
-                echo(f"{line} (about {elapsed / trained * (slices_total - slices_done) / 60:.0f} min left)")
-        summary = summarise(root, spec, seeds, eval_episodes, survive_fraction)
+         f"into {root}/, on {runner.where}")
+
+    def landed(trial, point, outcome):
+        nonlocal slices_done, trained
+        slices_done += 1
+        trained += 1
+        result = outcome["after"]
+        line = (f"[{slices_done}/{slices_total}] {trial.key.replace('/seed_', ' seed ')} at {outcome['env_steps']:,} "
+                f"steps: unassisted {result['survived']}/{eval_episodes} survive {eval_seconds:g} s, time alive "
+                f"{result['mean_time_alive']:.1f} s, speed {result['mean_forward_speed']:.2f} m/s")
+        if progress is not None:
+            progress.update(slices_done, line)
+        else:
+            elapsed = time.perf_counter() - started
+            echo(f"{line} (about {elapsed / trained * (slices_total - slices_done) / 60:.0f} min left)")
+        if slices_done % len(trials) == 0:  # after every round
+            summarise(root, spec, seeds, eval_episodes, survive_fraction)
+
+    with ExitStack() as locks:
+        for trial in plans:  # every run folder held for the whole experiment
+            locks.enter_context(RunLock(trial.run_dir, echo=echo, command=f"edubiped experiment {name}"))
+        try:
+            given_up = run_trials(plans, runner, retries=retries, on_landed=landed, echo=echo)
+        finally:
+            runner.close()
+    summary = summarise(root, spec, seeds, eval_episodes, survive_fraction)
     headline = [f"  {row['arm']}: {row['seeds_walking']}/{row['seeds']} seeds walk unassisted; at "
                 f"{row['env_steps'] / 1e6:.2f}M steps {row['final_survived_mean']:.1f}/{eval_episodes} survive "
                 f"{eval_seconds:g} s at {row['final_mean_forward_speed_mean']:.2f} m/s" for row in summary]
     lines = [f"done: {root}/summary.md (curves.png beside it)", *headline]
+    lines += [f"  given up: {key}: {error}; run the same command to try it again" for key, error in given_up.items()]
     if progress is not None:
         progress.close(lines)
     else:
