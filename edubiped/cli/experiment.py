@@ -2,6 +2,7 @@
 import click
 
 from edubiped.cli.common import one_line_errors
+from edubiped.cli.sweep import where_options
 
 
 def register(main, bench):
@@ -22,7 +23,9 @@ def register(main, bench):
                   help="Seconds per evaluation episode (default: curriculum 20, multiskill 60).")
     @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
                   help="Override a config key in every arm, e.g. --set env.num_agents=8.")
-    def experiment(name, steps, seeds, run_id, results_dir, eval_every, eval_episodes, eval_seconds, overrides):
+    @where_options
+    def experiment(name, steps, seeds, run_id, results_dir, eval_every, eval_episodes, eval_seconds, overrides,
+                   ray_address, cpus_per_trial, parallel, retries):
         """Train every arm of experiment NAME with the same seeds and budget, evaluate each unassisted as
         it goes, and compare (results/RUN_ID/summary.md, curves.png).
 
@@ -31,6 +34,7 @@ def register(main, bench):
         timed to a foot event, one input for all agents (docs/multiskill.md).
         Run the same command again to resume an interrupted experiment.
         """
+        from edubiped.cluster.runners import ClusterError
         from edubiped.progress import Progress
         from edubiped.rl.experiment import run_experiment
         from edubiped.rl.training import EXIT_CODES
@@ -40,7 +44,11 @@ def register(main, bench):
                 run_experiment(name, steps=steps, seeds=seeds, run_id=run_id, results_dir=results_dir,
                                eval_every=eval_every, eval_episodes=eval_episodes, eval_seconds=eval_seconds,
                                echo=click.echo, extra_overrides=overrides,
-                               progress=Progress(unit="slices", desc=f"experiment {name}", unit_scale=False))
+                               progress=Progress(unit="slices", desc=f"experiment {name}", unit_scale=False),
+                               ray_address=ray_address, parallel=parallel, cpus_per_trial=cpus_per_trial,
+                               retries=retries)
+            except ClusterError as error:
+                raise click.ClickException(str(error)) from None
             except KeyboardInterrupt:
                 click.echo("interrupted: every finished slice is kept; run the same command to resume")
                 raise SystemExit(EXIT_CODES["SIGINT"]) from None
