@@ -1,9 +1,15 @@
 """Let the shipped walk policy walk, with a push now and then, and print where it gets to.
 
-    python examples/walk_with_the_shipped_policy.py [--seconds 20] [--push 150]
+    python examples/walk_with_the_shipped_policy.py [--seconds 20] [--push 150] [--quick]
 
 Uses only the Gymnasium API and edubiped.rl.checkpoints.load_policy; no rendering (see
-`edubiped play` for video).
+`edubiped play` for video). The pushes, --push N to the left for 0.2 s every 4 s, go through the
+env's ``push``; examples/push_the_walker.py pushes harder, many agents at once, and counts the falls.
+
+What you should see: a line every 2 s, the pelvis position and forward speed: about 0.8 m per
+second forward and a drift to the left (+y, edubiped/policies/README.md), and at the end whether it
+fell, reached the episode's time limit or was still walking, with the distance it covered.
+--quick walks 5 s (one push, at 4 s).
 """
 import argparse
 
@@ -17,7 +23,10 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--push", type=float, default=150.0, help="sideways push every 4 s (N)")
+    parser.add_argument("--quick", action="store_true", help="5 s (the test suite's run)")
     args = parser.parse_args()
+    if args.quick:
+        args.seconds = 5.0
 
     policy = load_policy(str(shipped_policy_path("walk")))
     env = gymnasium.make("EduBiped-Walk-v0")
@@ -31,8 +40,11 @@ def main():
             x, y, z = info["pelvis_position"]
             print(f"t {info['time']:5.1f} s  x {x:6.2f} m  y {y:+5.2f} m  speed {info['pelvis_velocity'][0]:5.2f} m/s")
         if terminated or truncated:
-            print("fell" if terminated else "time limit")
             break
+    ending = "fell" if terminated else "reached the time limit" if truncated else "still walking"
+    x, y, _ = info["pelvis_position"]
+    print(f"{ending} at t {info['time']:.1f} s: {x:.2f} m forward, {y:+.2f} m to the side, "
+          f"{x / info['time']:.2f} m/s on average")
     env.close()
 
 
