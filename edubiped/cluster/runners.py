@@ -150,6 +150,20 @@ class ProcessRunner:
         self.stop()
 
 
+def _check_reachable(address, timeout=5.0):
+    """A TCP connection to ``HOST:PORT`` (or ``ray://HOST:PORT``) within ``timeout`` s, else ClusterError."""
+    import socket
+
+    host, _, port = address.split("://", 1)[-1].rpartition(":")
+    if not host or not port.isdigit():
+        raise ClusterError(f"--ray {address!r}: expected auto, HOST:PORT or ray://HOST:PORT")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as error:
+        raise ClusterError(f"cannot reach a Ray cluster at {address!r} ({error.strerror or error}); start one with "
+                           "`ray start --head` (docs/cluster.md) or check --ray ADDRESS") from None
+
+
 def _import_ray():
     try:
         import ray
@@ -174,6 +188,8 @@ class RayRunner:
         self.threads = cpus_per_trial
         self.capacity = 1_000_000  # everything that is ready: Ray queues what the cluster cannot run yet
         started_here = not address
+        if address and address != "auto":
+            _check_reachable(address)  # ray.init retries an unreachable address for minutes
         if started_here:  # a private cluster on this machine: its usage statistics stay off unless asked for
             os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
         try:

@@ -66,7 +66,8 @@ def split_values(text):
 def parse_grid(specs):
     """``["ppo.gamma=0.99,0.995", ...]`` -> ``[("ppo.gamma", [0.99, 0.995]), ...]``, each value parsed
     as ``--set`` parses it. Raises ConfigError, in one line, for an empty grid, a spec without
-    ``=`` or values, a key given twice, a value given twice or an unknown table or key."""
+    ``=`` or values, a key given twice, a value given twice or an unknown table or key ([env] keys are
+    checked with the configuration, by the env they are for: the biped's, the toy's)."""
     if not specs:
         raise config_module.ConfigError("empty grid: give at least one --grid TABLE.KEY=V1,V2 "
                                         "(e.g. --grid ppo.learning_rate=1e-4,3e-4)")
@@ -81,7 +82,7 @@ def parse_grid(specs):
         if table not in config_module.TABLES:
             raise config_module.ConfigError(f"--grid {spec!r}: unknown table {table!r}; valid tables: "
                                             f"{config_module.TABLE_NAMES}")
-        if name not in config_module.TABLES[table]:
+        if name not in config_module.TABLES[table] and table != "env":  # [env]: the env's own (the toy's differ)
             raise config_module.ConfigError(f"--grid {spec!r}: unknown key {table}.{name}; valid [{table}] keys: "
                                             f"{', '.join(config_module.TABLES[table])}")
         if f"{table}.{name}" == "run.seed":
@@ -131,6 +132,15 @@ def _landed_steps(run_dir):
         return int(json.loads((Path(run_dir) / TRIAL_FILE).read_text())["env_steps"])
     except (OSError, ValueError, KeyError):
         return 0
+
+
+def _finished(run_dir):
+    """Its last landed slice reached the trial's goal (trial.json)."""
+    try:
+        landed = json.loads((Path(run_dir) / TRIAL_FILE).read_text())
+    except (OSError, ValueError):
+        return False
+    return landed.get("env_steps", 0) >= landed.get("goal", math.inf) and (Path(run_dir) / "metrics.csv").exists()
 
 
 def run_sweep(config_name, grid_specs, seeds=3, steps=None, run_id=None, results_dir="results", overrides=(),
@@ -260,13 +270,14 @@ def _seed_figures(rows):
 
 
 def summarise(root, combinations, grid, seeds):
-    """summary.csv, summary.md and curves.png over the finished seeds of every combination."""
+    """summary.csv, summary.md and curves.png over the finished trials of every combination (a trial
+    still to do, or given up, is left out until it finishes)."""
     rows, curves = [], {}
     for combination in combinations:
         per_seed = []
         for seed in range(seeds):
             run_dir = root / combination["name"] / f"seed_{seed}"
-            if (run_dir / TRIAL_FILE).exists() and (run_dir / "metrics.csv").exists():
+            if _finished(run_dir):
                 per_seed.append(read_metrics(run_dir))
         per_seed = [metrics for metrics in per_seed if metrics]
         if not per_seed:
