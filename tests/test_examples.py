@@ -1,23 +1,170 @@
-"""The runnable scripts in examples/ run (short versions)."""
+"""The runnable scripts in examples/, in their quick modes: what each prints or writes is checked
+(numbers in the range the physics allows, files of the right kind, size and frame count), not only
+that it exits 0. Every script in examples/ has a test here and a docstring that says how to run it."""
+import ast
+import csv
 import pathlib
+import re
 import subprocess
 import sys
 
 import pytest
 
+from extras import require
+
 EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
+NUMBER = r"([-+]?\d+(?:\.\d+)?)"
+#: Each script's test below; a new script needs one (test_every_script_is_tested).
+TESTED = {"drop_biped.py", "pd_step_response.py", "train_stand_quickly.py", "walk_with_the_shipped_policy.py",
+          "push_the_walker.py", "assisted_and_alone.py", "walk_backwards.py"}
 
 
-@pytest.mark.parametrize("script, args, expect", [
-    ("drop_biped.py", ["--seconds", "0.5"], None),
-    ("walk_with_the_shipped_policy.py", ["--seconds", "3"], None),
-    ("assisted_and_alone.py", ["--seconds", "1", "--agents", "2"], ["helped at scale 0.6: up", "alone: up"]),
-    ("walk_backwards.py", ["--seconds", "0.5"], ["-> skill 'walk_backwards'", "trains 3 policies"]),
-])
-def test_example_runs(script, args, expect):
-    result = subprocess.run([sys.executable, str(EXAMPLES / script), *args], capture_output=True,
+def run(script, *args, expect_failure=False):
+    result = subprocess.run([sys.executable, str(EXAMPLES / script), *map(str, args)], capture_output=True,
                             text=True, timeout=300)
+    if expect_failure:
+        assert result.returncode != 0, result.stdout[-2000:]
+        return result.stderr
     assert result.returncode == 0, result.stderr[-2000:]
     assert result.stdout.strip()
-    for words in expect or ():
-        assert words in result.stdout, result.stdout
+    return result.stdout
+
+
+def numbers(pattern, text):
+    """The numbers of ``pattern``'s groups (NUMBER) in its first match in ``text``, as floats."""
+    match = re.search(pattern, text)
+    assert match, f"no line like {pattern!r} in:\n{text}"
+    return [float(group) for group in match.groups()]
+
+
+def committed_scripts():
+    """examples/*.py as git tracks them (a script being written, not yet added, is not held to this);
+    every file there when this is no git clone."""
+    try:
+        listed = subprocess.run(["git", "ls-files", "*.py"], cwd=EXAMPLES, capture_output=True, text=True,
+                                timeout=30)
+    except (OSError, subprocess.TimeoutExpired):
+        listed = None
+    if listed is None or listed.returncode != 0:
+        return {path.name for path in EXAMPLES.glob("*.py")}
+    return {pathlib.Path(name).name for name in listed.stdout.split()}
+
+
+def test_every_script_is_tested_and_says_how_to_run_it():
+    scripts = committed_scripts()
+    assert scripts == TESTED, f"untested: {sorted(scripts - TESTED)}; gone: {sorted(TESTED - scripts)}"
+    for name in sorted(scripts):
+        docstring = ast.get_docstring(ast.parse((EXAMPLES / name).read_text(encoding="utf-8")))
+        assert docstring and f"python examples/{name}" in docstring, f"{name}: no docstring with its command"
+
+
+# ----- (1) the biped dropped on the ground ------------------------------------------------------------
+def test_drop_biped_lands_and_rests_on_its_feet():
+    out = run("drop_biped.py", "--quick")
+    rows = [line.split() for line in out.splitlines() if re.match(r"\s*\d+\.\d+\s", line)]
+    assert len(rows) == 12, out  # 0.5 s, a line every 40 ms
+    force = [float(row[2]) for row in rows]
+    assert force[0] == 0.0 and max(force) > 1.05, out  # in the air at first, then the impact
+    landed, rest_z, rest_force, before, after, taken = numbers(
+        rf"landed by t = {NUMBER} s, pelvis at rest at z = {NUMBER} m, ground force / weight {NUMBER}, "
+        rf"energy {NUMBER} J -> {NUMBER} J \({NUMBER} J", out)
+    assert 0.05 < landed < 0.2  # a 5 cm fall takes 0.10 s
+    assert 0.85 < rest_z < 1.0 and abs(rest_force - 1.0) < 0.01  # standing, the ground carries the weight
+    assert 0.0 < taken < 0.2 * before and abs(before - after - taken) < 0.11
+
+
+def test_drop_biped_records_a_gif(tmp_path):
+    require("pyvista")
+    from edubiped.render import headless
+
+    reason = headless.offscreen_unavailable_reason()
+    if reason is not None:
+        pytest.skip(reason)
+    imageio = require("imageio.v3")
+    gif = tmp_path / "drop.gif"
+    out = run("drop_biped.py", "--quick", "--gif", gif)
+    assert "13 frames of 160 x 120" in out, out  # the first pose and one frame per 40 ms line
+    frames = imageio.imread(gif)
+    assert frames.shape[:3] == (13, 120, 160)
+    assert frames[0].std() > 10 and (frames[0] != frames[3]).any(), "blank or frozen frames"
+    assert not list(tmp_path.glob(".*partial*")), "the temporary file was left behind"
+
+
+def test_drop_biped_refuses_a_bad_gif_name(tmp_path):
+    err = run("drop_biped.py", "--quick", "--gif", tmp_path / "drop.mp4", expect_failure=True)
+    assert len(err.strip().splitlines()) == 1 and "drop.mp4" in err and ".gif" in err, err
+
+
+# ----- (2) a PD drive's step response ----------------------------------------------------------------
+def test_pd_step_response_table_and_figure(tmp_path):
+    png = tmp_path / "pd.png"
+    out = run("pd_step_response.py", "--quick", "--out", png)
+    (inertia,) = numbers(rf"I = {NUMBER} kg m²", out)
+    assert 0.4 < inertia < 0.6  # shin 3.5 kg and foot 1.2 kg below a 0.42 m shin, plus armature
+    rows = [[float(x.rstrip("%")) for x in line.split()] for line in out.splitlines()
+            if re.match(r"\s*\d+\s+\d+\.\d\s", line)]
+    assert len(rows) == 5, out  # ζ 0.1, 0.3, 0.7, 1 and the biped's own knee
+    kp, kd, zeta, omega, plain, with_dt_kp, measured, rise, settle, final = map(list, zip(*rows))
+    assert zeta[:4] == [0.1, 0.3, 0.7, 1.0] and zeta[4] > 2.0  # the knee in the air is overdamped
+    assert measured == sorted(measured, reverse=True) and measured[0] > 30 and measured[3:] == [0.0, 0.0]
+    assert all(m < p for m, p in zip(measured[:3], plain[:3]))  # stable PD damps more than kd alone
+    assert abs(measured[0] - with_dt_kp[0]) < 5.0  # ... by about dt kp
+    assert rise == sorted(rise) and all(abs(a - 0.5) < 0.01 for a in final[1:4])
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and 10_000 < png.stat().st_size < 150_000
+
+
+def test_pd_step_response_rejects_bad_gains(tmp_path):
+    err = run("pd_step_response.py", "--zeta", "-1", "--out", tmp_path / "x.png", expect_failure=True)
+    assert err.strip() == "error: --zeta -1 (valid: > 0)", err
+
+
+# ----- (3) training the stand skill ------------------------------------------------------------------
+def test_train_stand_quickly_trains_evaluates_and_keeps_the_run(tmp_path):
+    out = run("train_stand_quickly.py", "--quick", "--results-dir", tmp_path)
+    updates = re.findall(rf"update\s+(\d+)\s+steps\s+(\d+)/2048 .* return\s+{NUMBER}", out)
+    assert [(u, s) for u, s, _ in updates] == [("1", "1024"), ("2", "2048")], out
+    assert "trained 2048 env steps in 2 updates" in out
+    episodes, mean_return, length, falls = numbers(
+        rf"unassisted: {NUMBER} episodes, mean return {NUMBER}, mean length {NUMBER} s of 3 s, {NUMBER} falls", out)
+    assert episodes == 4 and 0.0 < length <= 3.0 and 0 <= falls <= 4 and mean_return > 0  # stand's terms are >= 0
+    run_dir = tmp_path / "stand-quick"
+    assert (run_dir / "checkpoints" / "latest.pt").stat().st_size > 10_000
+    with open(run_dir / "metrics.csv") as handle:
+        assert [row["env_steps"] for row in csv.DictReader(handle)] == ["1024", "2048"]
+    err = run("train_stand_quickly.py", "--quick", "--results-dir", tmp_path, expect_failure=True)
+    assert len(err.strip().splitlines()) == 1 and "--force" in err, err  # the run is kept, not overwritten
+
+
+# ----- (4) the shipped policy walking and being pushed -----------------------------------------------
+def test_walk_with_the_shipped_policy_walks_forward():
+    out = run("walk_with_the_shipped_policy.py", "--quick")
+    forward, side, speed = numbers(rf"still walking at t 5\.0 s: {NUMBER} m forward, {NUMBER} m to the side, "
+                                   rf"{NUMBER} m/s", out)
+    assert 2.0 < forward < 7.0 and abs(side) < forward and 0.4 < speed < 1.4
+
+
+def test_push_the_walker_control_stays_up_a_hard_push_topples():
+    out = run("push_the_walker.py", "--quick")
+    fell_control, side_control = numbers(rf"push\s+0 N .*fell {NUMBER} of 2; median peak sideways speed {NUMBER}", out)
+    fell_pushed, _, side_pushed = numbers(
+        rf"push\s+1200 N \(240\.0 N s\): fell {NUMBER} of 2, {NUMBER} s after .*sideways speed {NUMBER}", out)
+    assert fell_control == 0 and fell_pushed == 2, out
+    assert side_pushed > side_control + 1.0  # 240 N s on 60 kg: about 4 m/s
+    assert "largest force that toppled none 0 N; smallest that toppled any 1200 N" in out
+
+
+# ----- the Balance Assistant, and (5) a custom skill --------------------------------------------------
+def test_assisted_and_alone():
+    out = run("assisted_and_alone.py", "--seconds", "1", "--agents", "2")
+    for label in ("helped at scale 0.6", "alone"):
+        (up,) = numbers(rf"{label}: up\s+{NUMBER} s", out)
+        assert 0.0 < up <= 1.05, out
+
+
+def test_walk_backwards_is_one_more_skill():
+    out = run("walk_backwards.py", "--seconds", "0.5")
+    assert "-0.5 m/s -> skill 'walk_backwards'" in out and "trains 3 policies" in out, out
+    returns = {skill: numbers(rf"\({skill}, target [-+]\d\.\d m/s\) standing still for 0\.5 s: return {NUMBER}", out)[0]
+               for skill in ("stand", "walk", "walk_backwards")}
+    # Standing still is what stand asks; a target of -0.5 m/s is missed by less than one of +1.0 m/s.
+    assert returns["stand"] > returns["walk_backwards"] > returns["walk"], returns
