@@ -20,10 +20,11 @@ biped within about 1.3 s) and a larger learning rate (1e-3), the Balance Assista
 What you should see. An update line per 4096 steps: the mean return and length (decisions of 30 ms)
 of the episodes that ended, and PPO's diagnostics (approx KL, clip fraction, explained variance);
 then the evaluation without help, and the run folder (metrics.csv, checkpoints/, plots/; try
-``edubiped play`` on it). Measured on a busy 2-core machine, 102,400 steps in about 25 s: the
+``edubiped play`` on it). Measured on a busy 2-core machine, 102,400 steps in 25 to 40 s: the
 training episodes (with exploration noise) last 87 decisions at the first update and 96 at the
 17th, the best mean return is 133, and the deterministic policy alone stands through all 8
-evaluation episodes of 30 s (0 falls). With stand.toml's noise and learning rate instead, the same
+evaluation episodes of 30 s (0 falls). The first update's approx KL, 0.69, is far above the
+0.01-0.03 PPO is happy with: 1e-3 is a bold rate, which this short run gets away with. With stand.toml's noise and learning rate instead, the same
 budget ends with a policy that falls after 1.6 s: the settings matter as much as the steps. This is
 the pipeline, not a robust stand (stand.toml trains 1M steps with a 3 x 512 network).
 --quick trains 2 updates of 1024 steps (4 agents, 3 s episodes, a 2 x 64 network) into the run folder
