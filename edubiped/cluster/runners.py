@@ -70,7 +70,9 @@ class SerialRunner:
 
 
 def _process_main(slice_function, task, run_dir, connection):
-    """A ProcessRunner child: one slice, its outcome (or its error) through ``connection``."""
+    """A ProcessRunner child: one slice, its outcome (or its error) through ``connection``. In a process
+    group of its own, so that a Ctrl-C reaches the launcher alone, which then stops each child once."""
+    os.setpgrp()
     try:
         connection.send(("outcome", slice_function(task, run_dir)))
     except KeyboardInterrupt:

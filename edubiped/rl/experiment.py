@@ -206,10 +206,12 @@ def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="res
 def _config_to_resume(run_dir, config, echo=None):
     """A run resumes with the configuration it started with (its ``config.toml``), so that an edit
     of a shipped config between two slices cannot change an experiment half-way; only ``ppo.max_steps``
-    follows the command (a longer ``--steps`` extends the runs). ``echo`` (when given) says which keys
+    (a longer ``--steps`` extends the runs) and ``run.threads`` (the share of the cores where the slice
+    runs now: a Ray task's, or all of them here) follow the command. ``echo`` (when given) says which keys
     of the shipped config now differ."""
     own = load_run_config(run_dir)
     own["ppo"]["max_steps"] = config["ppo"]["max_steps"]
+    own["run"]["threads"] = config["run"]["threads"]
     differ = sorted(f"{section}.{key}" for section in config for key in set(config[section]) | set(own.get(section, {}))
                     if own.get(section, {}).get(key) != config[section].get(key))
     if differ and echo is not None:
