@@ -81,13 +81,16 @@ def test_drop_biped_records_a_gif(tmp_path):
     if reason is not None:
         pytest.skip(reason)
     imageio = require("imageio.v3")
-    gif = tmp_path / "drop.gif"
-    out = run("drop_biped.py", "--quick", "--gif", gif)
-    assert "13 frames of 160 x 120" in out, out  # the first pose and one frame per 40 ms line
+    gif, png = tmp_path / "drop.gif", tmp_path / "drop.png"
+    out = run("drop_biped.py", "--quick", "--gif", gif, "--png", png)
+    assert "13 frames of 160 x 120" in out and "3 frames side by side" in out, out
     frames = imageio.imread(gif)
-    assert frames.shape[:3] == (13, 120, 160)
+    assert frames.shape[:3] == (13, 120, 160)  # the first pose and one frame per 40 ms line
     assert frames[0].std() > 10 and (frames[0] != frames[3]).any(), "blank or frozen frames"
-    assert not list(tmp_path.glob(".*partial*")), "the temporary file was left behind"
+    strip = imageio.imread(png)
+    assert strip.shape[:2] == (120, 3 * 160 + 2 * 4)  # start, landing, end, 4-pixel gaps
+    assert (strip[:, :160] == frames[0][..., :3]).mean() > 0.9  # its first frame is the GIF's
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")], "a temporary file was left behind"
 
 
 def test_drop_biped_refuses_a_bad_gif_name(tmp_path):
