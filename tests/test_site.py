@@ -63,7 +63,7 @@ def test_figures_are_in_the_site(site):
         for image in re.findall(r"!\[[^\]]*\]\(([^)\s]+)\)", chapter.read_text(encoding="utf-8")):
             assert (site / image).is_file(), f"{chapter.name}: {image}"
     results = (site / "results.html").read_text(encoding="utf-8")
-    assert '<img alt="' in results and "curriculum_curves.png" in results
+    assert "<img alt=\"" in results and "curves.png" in results  # the experiment's curves
 
 
 def test_the_key_equations_of_physics_are_typeset(site):
