@@ -1,12 +1,13 @@
 """Run a policy with the Balance Assistant helping at a given scale, then alone, and compare.
 
-    python examples/assisted_and_alone.py RUN [--scale 0.6] [--seconds 10] [--agents 4]
+    python examples/assisted_and_alone.py RUN [--scale 0.6] [--seconds 10] [--agents 4] [--quick]
 
 RUN is a run folder trained with the curriculum (e.g. results/curriculum-3M/curriculum/seed_0), or
 omitted for the shipped walk policy. For each case it prints how long the agents stayed up, their
 mean forward speed, the pelvis pitch (negative: leaning back) and the assistant's mean forward
 force. A policy that walks only while helped leans on the help: alone it falls within a second or
 two, often backwards, against a push that is no longer there (docs/results.md).
+--quick runs 1 s with 2 agents (the test suite's run).
 """
 import argparse
 import math
@@ -45,7 +46,10 @@ def main():
     parser.add_argument("--scale", type=float, default=0.6, help="assistance scale in (0, 1] for the helped run")
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--agents", type=int, default=4)
+    parser.add_argument("--quick", action="store_true", help="1 s, 2 agents (the test suite's run)")
     args = parser.parse_args()
+    if args.quick:
+        args.seconds, args.agents = 1.0, 2
     policy = load_policy(args.run or shipped_policy_path("walk"), "latest")
     config = policy.metadata.get("config") or {}
     env_table = {k: v for k, v in config.get("env", {}).items() if k not in ("skill", "num_agents")}

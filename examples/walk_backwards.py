@@ -1,13 +1,14 @@
 """A third skill in one entry: walking backwards, next to stand and walk (docs/multiskill.md).
 
-    python examples/walk_backwards.py [--seconds 2]
+    python examples/walk_backwards.py [--seconds 2] [--quick]
 
 ``add_skill`` adds it to the skill table: the walk's reward terms (the velocity term -|v̄ - v̂| works
 for a negative target as for a positive one), a speed range below zero, the walk's termination and
 curriculum. Then the player's speed axis picks it for a negative speed, an env of three skills
 rewards each agent by its own skill, and a multi-skill run trains a third policy with
 ``--set 'multiskill.skills=["stand", "walk", "walk_backwards"]'``. No learning here: the agents hold
-the ready stance (action 0), so the reward shows what each skill asks.
+the ready stance (action 0), so the reward shows what each skill asks. --quick runs 0.5 s (the test
+suite's run).
 """
 import argparse
 
@@ -27,7 +28,10 @@ add_skill(Skill("walk_backwards", reward=rewards.WALK, target_velocity=-0.5, spe
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=2.0)
+    parser.add_argument("--quick", action="store_true", help="0.5 s (the test suite's run)")
     args = parser.parse_args()
+    if args.quick:
+        args.seconds = 0.5
     skills = ("stand", "walk", "walk_backwards")
 
     player = PlayerInput(skills)

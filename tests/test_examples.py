@@ -1,6 +1,7 @@
 """The runnable scripts in examples/, in their quick modes: what each prints or writes is checked
 (numbers in the range the physics allows, files of the right kind, size and frame count), not only
-that it exits 0. Every script in examples/ has a test here and a docstring that says how to run it."""
+that it exits 0. Every script in examples/ has a test here, a --quick mode, and a docstring that says
+how to run it."""
 import ast
 import csv
 import pathlib
@@ -54,8 +55,10 @@ def test_every_script_is_tested_and_says_how_to_run_it():
     scripts = committed_scripts()
     assert scripts == TESTED, f"untested: {sorted(scripts - TESTED)}; gone: {sorted(TESTED - scripts)}"
     for name in sorted(scripts):
-        docstring = ast.get_docstring(ast.parse((EXAMPLES / name).read_text(encoding="utf-8")))
+        source = (EXAMPLES / name).read_text(encoding="utf-8")
+        docstring = ast.get_docstring(ast.parse(source))
         assert docstring and f"python examples/{name}" in docstring, f"{name}: no docstring with its command"
+        assert '"--quick"' in source and "--quick" in docstring, f"{name}: no --quick mode, or its docstring does not say it"
 
 
 # ----- (1) the biped dropped on the ground ------------------------------------------------------------
@@ -158,14 +161,14 @@ def test_push_the_walker_control_stays_up_a_hard_push_topples():
 
 # ----- the Balance Assistant, and (5) a custom skill --------------------------------------------------
 def test_assisted_and_alone():
-    out = run("assisted_and_alone.py", "--seconds", "1", "--agents", "2")
+    out = run("assisted_and_alone.py", "--quick")
     for label in ("helped at scale 0.6", "alone"):
         (up,) = numbers(rf"{label}: up\s+{NUMBER} s", out)
         assert 0.0 < up <= 1.05, out
 
 
 def test_walk_backwards_is_one_more_skill():
-    out = run("walk_backwards.py", "--seconds", "0.5")
+    out = run("walk_backwards.py", "--quick")
     assert "-0.5 m/s -> skill 'walk_backwards'" in out and "trains 3 policies" in out, out
     returns = {skill: numbers(rf"\({skill}, target [-+]\d\.\d m/s\) standing still for 0\.5 s: return {NUMBER}", out)[0]
                for skill in ("stand", "walk", "walk_backwards")}
