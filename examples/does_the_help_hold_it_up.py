@@ -17,6 +17,7 @@ design's gains (800 N m/rad, capped at 300 N m) the biped falls every 3.3 s when
 forward push topples it; 48 falls) and every 1.9 s under the untrained policy (90 falls); with the
 shipped gains (2000 N m/rad up to 1000 N m) none falls holding still, one under the untrained
 policy, which the push moves along at about 0.35 m/s.
+--quick runs 4 agents for 2 s (the test suite's run).
 """
 import argparse
 

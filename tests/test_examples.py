@@ -17,7 +17,7 @@ EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
 NUMBER = r"([-+]?\d+(?:\.\d+)?)"
 #: Each script's test below; a new script needs one (test_every_script_is_tested).
 TESTED = {"drop_biped.py", "pd_step_response.py", "train_stand_quickly.py", "walk_with_the_shipped_policy.py",
-          "push_the_walker.py", "assisted_and_alone.py", "walk_backwards.py"}
+          "push_the_walker.py", "assisted_and_alone.py", "does_the_help_hold_it_up.py", "walk_backwards.py"}
 
 
 def run(script, *args, expect_failure=False):
@@ -165,6 +165,18 @@ def test_assisted_and_alone():
     for label in ("helped at scale 0.6", "alone"):
         (up,) = numbers(rf"{label}: up\s+{NUMBER} s", out)
         assert 0.0 < up <= 1.05, out
+
+
+def test_does_the_help_hold_it_up():
+    out = run("does_the_help_hold_it_up.py", "--quick")
+    (max_torque,) = numbers(rf"max_torque {NUMBER}", out)
+    rows = {line.split()[0]: [float(x) for x in line.split()[1:]] for line in out.splitlines()
+            if re.match(r"0\.(00|37)\s", line)}
+    assert set(rows) == {"0.00", "0.37"}, out
+    for sigma, (falls, time_to_fall, speed, torque, force) in rows.items():
+        assert 0 <= falls <= 8 and -0.5 < speed < 1.5 and 0 <= torque <= max_torque and force >= 0, (sigma, out)
+        assert falls == 0 or 0 < time_to_fall <= 2.0
+    assert rows["0.00"][0] == 0, out  # the first lesson holds a biped that holds still up (walk.toml's gains)
 
 
 def test_walk_backwards_is_one_more_skill():
