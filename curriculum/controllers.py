@@ -15,6 +15,9 @@ The global controller decides when lessons change, by its rule:
 * ``mean``: every agent advances once the mean over agents of their last episode's τ and R meets
   the criteria and the agents have k milestones on average.
 
+With ``unassisted_share`` > 0 an agent's episode is helped or not as ``unassisted_episode`` draws
+it; an unhelped one changes nothing here (its scale is 0 while it runs).
+
 On a global advance every agent moves to the new lesson with its milestone count reset to 0, and
 eR becomes the return of the episode that triggered it (``first``, ``independent``) or the mean
 return of the agents' last episodes (``majority``, ``mean``). So within a lesson the agents'
@@ -22,6 +25,13 @@ assistance differs only by the milestones each has reached, and the lesson is th
 (except under ``independent``).
 """
 import numpy as np
+
+
+def unassisted_episode(share, agent, episode, seed=0):
+    """Whether episode number ``episode`` (0, 1, ...) of ``agent`` runs without help, with
+    probability ``share``: a draw from a generator keyed by (seed, agent, episode), so the same
+    episode gets the same answer after a resume, with no generator state to save."""
+    return share > 0.0 and np.random.default_rng((seed, agent, episode)).random() < share
 
 
 class AgentCurriculumController:
@@ -35,10 +45,13 @@ class AgentCurriculumController:
         self.ready = False
         self.last = (0.0, 0.0)  # (τ, R) of the last episode
         self.recent = []  # (τ, R) of the last n episodes (``episodes_averaged``), oldest first
+        self.episodes = 0  # episodes ended so far
+        self.helped = True  # whether the episode under way is helped (``unassisted_share``)
 
     @property
     def scale(self):
-        return self.curriculum.scale(self.lesson, self.milestones)
+        """The assistance scale for the episode under way (0 in an unassisted one)."""
+        return self.curriculum.scale(self.lesson, self.milestones) if self.helped else 0.0
 
     def episode_ended(self, time_alive, distance, episode_return, target_speed):
         """Count a milestone, update ``ready``; returns True when this episode made the agent ready."""
@@ -65,13 +78,15 @@ class AgentCurriculumController:
 
     def state_dict(self):
         return {"lesson": self.lesson, "milestones": self.milestones, "expert_reward": self.expert_reward,
-                "ready": self.ready, "last": list(self.last), "recent": [list(x) for x in self.recent]}
+                "ready": self.ready, "last": list(self.last), "recent": [list(x) for x in self.recent],
+                "episodes": self.episodes, "helped": self.helped}
 
     def load_state_dict(self, state):
         self.lesson, self.milestones = int(state["lesson"]), int(state["milestones"])
         self.expert_reward, self.ready = float(state["expert_reward"]), bool(state["ready"])
         self.last = tuple(state["last"])
         self.recent = [tuple(x) for x in state.get("recent", [self.last])]
+        self.episodes, self.helped = int(state.get("episodes", 0)), bool(state.get("helped", True))
 
 
 class GlobalCurriculumController:
@@ -86,6 +101,8 @@ class GlobalCurriculumController:
         self.curriculum = curriculum
         self.skill = skill
         self.agents = [AgentCurriculumController(curriculum) for _ in range(n_agents)]
+        for k, agent in enumerate(self.agents):
+            agent.helped = not unassisted_episode(curriculum.unassisted_share, k, 0)
         self._scales = np.array([agent.scale for agent in self.agents])
 
     def scales(self):
@@ -106,6 +123,10 @@ class GlobalCurriculumController:
 
     def _episode_ended(self, k, time_alive, distance, episode_return, target_speed):
         c, agent = self.curriculum, self.agents[k]
+        agent.episodes += 1
+        helped, agent.helped = agent.helped, not unassisted_episode(c.unassisted_share, k, agent.episodes)
+        if not helped:  # practice without help: no milestone, no lesson change
+            return []
         became_ready = agent.episode_ended(time_alive, distance, episode_return, target_speed)
         tau, R = agent.last
         event = {"time": float(time_alive), "distance": float(distance), "progress": float(tau), "return": R,
@@ -113,7 +134,8 @@ class GlobalCurriculumController:
         if c.rule == "independent":
             if agent.ready:
                 agent.advance(R)
-                return [dict(event, agent=k, lesson=agent.lesson, scale=agent.scale, expert_reward=R)]
+                return [dict(event, agent=k, lesson=agent.lesson, scale=c.scale(agent.lesson, agent.milestones),
+                             expert_reward=R)]
             return []
         if agent.lesson >= c.last_lesson:
             return []
@@ -133,7 +155,7 @@ class GlobalCurriculumController:
             return []
         for each in self.agents:
             each.advance(expert)
-        return [dict(event, agent=-1, lesson=agent.lesson, scale=agent.scale, expert_reward=expert)]
+        return [dict(event, agent=-1, lesson=agent.lesson, scale=c.scale(agent.lesson, agent.milestones), expert_reward=expert)]
 
     def state_dict(self):
         return {"skill": self.skill, "agents": [agent.state_dict() for agent in self.agents]}

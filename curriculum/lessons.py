@@ -20,6 +20,11 @@ last advanced the lesson (no reward condition before the first advance). With
 episodes instead of one, so that one lucky episode does not take the help away. ``controllers.py`` applies
 the rule; this module holds the numbers and checks them.
 
+With ``unassisted_share`` u > 0, each episode of an agent is, with probability u, run without any
+help (drawn per agent and episode, ``controllers.unassisted_episode``); such an episode is practice
+at the final task and counts toward no milestone or lesson. A policy cannot lean on help that may
+not be there: whatever it learned to do *against* the help fails in those episodes.
+
 ``CURRICULUM_KEYS`` is the one table of the ``[curriculum]`` keys (type, default, check, what is
 valid), in the shape of ``edubiped.config``'s other tables, which includes it.
 """
@@ -55,6 +60,8 @@ CURRICULUM_KEYS = {
     "episodes_averaged": (int, 1, _in(1, 100), "an int in [1, 100] (n: the advance criteria on the mean of an "
                           "agent's last n episodes; 1 = the paper's single episode)"),
     "global_rule": (str, "majority", lambda s: s in RULES, '"independent", "first", "majority" or "mean"'),
+    "unassisted_share": (float, 0.0, _in(0.0, 1.0), "a float in [0, 1] (the share of an agent's episodes run "
+                         "without help, drawn per episode; 0 = the paper's: every episode helped)"),
     "balance_stiffness": (float, 800.0, _in(0.0, 1e5), "N m/rad in [0, 1e5] (pelvis roll and pitch)"),
     "balance_damping": (float, 80.0, _in(0.0, 1e4), "N m s/rad in [0, 1e4]"),
     "heading_stiffness": (float, 200.0, _in(0.0, 1e5), "N m/rad in [0, 1e5] (pelvis yaw toward +x; 0 = off)"),
@@ -128,6 +135,7 @@ class Curriculum:
         self.w = table["progress_mix"]
         self.rule = table["global_rule"]
         self.n = table["episodes_averaged"]
+        self.unassisted_share = table["unassisted_share"]
         self.gains = {key: table[key] for key in GAIN_KEYS}
         self.max_torque, self.max_force = table["max_torque"], table["max_force"]
 

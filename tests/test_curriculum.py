@@ -239,3 +239,30 @@ def test_the_single_env_reports_the_assistant_for_the_viewer():
     info = env.step(np.zeros(14))[4]
     assert info["assist_points"].shape == (1, 3) and info["assist_forces"][0, 0] > 0.0  # at rest: pushed forward
     assert "assist_forces" not in BipedEnv().reset(seed=0)[1]
+
+
+def test_unassisted_episodes_have_no_help_count_for_nothing_and_come_at_their_share():
+    from curriculum.controllers import unassisted_episode
+
+    draws = [unassisted_episode(0.3, k, e) for k in range(20) for e in range(200)]
+    assert abs(np.mean(draws) - 0.3) < 0.03  # 4,000 draws: 3 standard deviations is 0.022
+    assert draws == [unassisted_episode(0.3, k, e) for k in range(20) for e in range(200)]  # the same again
+    assert not any(unassisted_episode(0.0, k, e) for k in range(5) for e in range(50))
+
+    c = Curriculum({"enabled": True, "lessons": [1.0, 0.0], "milestone_time": 1.0, "milestone_count": 2,
+                    "unassisted_share": 0.5, "global_rule": "independent"})
+    g = GlobalCurriculumController(c, 1)
+    agent = g.agents[0]
+    seen = []
+    for _ in range(12):  # every episode long enough for a milestone: only the helped ones count
+        helped, before = agent.helped, agent.milestones
+        assert g.scales()[0] == (c.scale(agent.lesson, agent.milestones) if helped else 0.0)
+        g.episode_ended(0, 5.0, 5.0, 1.0, 1.0)
+        seen.append(helped)
+        if agent.lesson == 0:
+            assert agent.milestones == before + (1 if helped else 0)
+    assert 0 < sum(seen) < len(seen)  # both kinds came up
+    again = GlobalCurriculumController(c, 1)
+    again.load_state_dict(g.state_dict())
+    assert again.agents[0].helped == agent.helped and again.agents[0].episodes == 12
+    assert again.scales()[0] == g.scales()[0]
