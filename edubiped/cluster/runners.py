@@ -69,23 +69,37 @@ class SerialRunner:
         pass
 
 
-def _process_main(slice_function, task, run_dir, connection):
-    """A ProcessRunner child: one slice, its outcome (or its error) through ``connection``. In a process
-    group of its own, so that a Ctrl-C reaches the launcher alone, which then stops each child once."""
+def _worker_main(connection):
+    """A ProcessRunner worker: slices one after another, as ``(slice_function, task, run_dir)`` come
+    through ``connection``, each outcome (or error) sent back; None ends it. In a process group of its
+    own, so that a Ctrl-C reaches the launcher alone, which then stops each busy worker once."""
     os.setpgrp()
-    try:
-        connection.send(("outcome", slice_function(task, run_dir)))
-    except KeyboardInterrupt:
-        connection.send(("outcome", {"env_steps": None, "interrupted": "SIGINT", "after": None}))
-    except Exception as error:
-        connection.send(("failure", describe_error(error)))
-    finally:
-        connection.close()
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # even if the launcher's was ignored (nohup, &)
+    while True:
+        try:
+            message = connection.recv()
+        except (EOFError, KeyboardInterrupt):
+            return
+        if message is None:
+            return
+        slice_function, task, run_dir = message
+        try:
+            outcome = slice_function(task, run_dir)
+            connection.send(("outcome", outcome))
+            if outcome.get("interrupted"):  # stopped by the launcher (stop()): this worker is done
+                return
+        except KeyboardInterrupt:  # stopped outside train_run's own handling (e.g. while evaluating)
+            connection.send(("outcome", {"env_steps": None, "interrupted": "SIGINT", "after": None}))
+            return
+        except Exception as error:
+            connection.send(("failure", describe_error(error)))
 
 
 class ProcessRunner:
-    """``parallel`` slices side by side, each in a process of its own (started fresh: a crash takes
-    only its slice), training in the launcher's run folder, with ``threads = cores // parallel``."""
+    """``parallel`` slices side by side, each in a worker process of this machine (started fresh, then
+    kept for the next slice: importing torch and compiling the physics cost seconds; a worker that
+    dies takes only its slice and is replaced), training in the launcher's run folder, with
+    ``threads = cores // parallel``."""
 
     def __init__(self, parallel, cores=None):
         cores = cores or os.cpu_count() or 1
@@ -93,48 +107,56 @@ class ProcessRunner:
         self.threads = max(1, cores // parallel)
         self.where = f"this machine, {parallel} trials side by side with {self.threads} thread(s) each"
         self._context = multiprocessing.get_context("spawn")  # no fork of a process holding torch's threads
+        self._idle = []  # (process, connection) waiting for a slice
         self._running = {}  # handle -> (process, connection)
         self._next = 0
 
-    def submit(self, task, run_dir, slice_function=train_slice):
-        receive, send = self._context.Pipe(duplex=False)
-        process = self._context.Process(target=_process_main, args=(slice_function, task, run_dir, send), daemon=True)
+    def _worker(self):
+        if self._idle:
+            return self._idle.pop()
+        connection, child = self._context.Pipe()
+        process = self._context.Process(target=_worker_main, args=(child,), daemon=True)
         process.start()
-        send.close()
+        child.close()
+        return process, connection
+
+    def submit(self, task, run_dir, slice_function=train_slice):
+        process, connection = worker = self._worker()
+        connection.send((slice_function, task, run_dir))
         self._next += 1
-        self._running[self._next] = (process, receive)
+        self._running[self._next] = worker
         return self._next
 
     def wait(self, timeout=1.0):
         if not self._running:
             return []
-        watched = [item for process, receive in self._running.values() for item in (receive, process.sentinel)]
+        watched = [item for process, connection in self._running.values() for item in (connection, process.sentinel)]
         wait_for_connections(watched, timeout)
         ended = []
-        for handle, (process, receive) in list(self._running.items()):
+        for handle, (process, connection) in list(self._running.items()):
             message = None
-            if receive.poll():
+            if connection.poll():
                 try:
-                    message = receive.recv()
+                    message = connection.recv()
                 except EOFError:
                     message = None
             elif process.is_alive():
                 continue
-            process.join(timeout=30)
             del self._running[handle]
             if message is None:
+                process.join(timeout=30)
                 ended.append((handle, Failure(f"the worker process died (exit code {process.exitcode})")))
-            elif message[0] == "failure":
-                ended.append((handle, Failure(message[1])))
-            else:
-                ended.append((handle, message[1]))
+                continue
+            if process.is_alive() and not (message[0] == "outcome" and message[1].get("interrupted")):
+                self._idle.append((process, connection))
+            ended.append((handle, Failure(message[1]) if message[0] == "failure" else message[1]))
         return ended
 
     def land(self, outcome, run_dir):
-        pass  # the child trained in the run folder itself
+        pass  # the worker trained in the run folder itself
 
     def stop(self):
-        """Ctrl-C: each child saves ``latest.pt`` and stops (train_run's own SIGINT handling)."""
+        """Ctrl-C: each busy worker saves ``latest.pt`` and stops (train_run's own SIGINT handling)."""
         for process, _ in self._running.values():
             if process.is_alive():
                 try:
@@ -143,13 +165,22 @@ class ProcessRunner:
                     pass
         deadline = time.monotonic() + 60
         for process, _ in self._running.values():
-            process.join(timeout=max(0.0, deadline - time.monotonic()))
+            process.join(timeout=max(0.0, deadline - time.monotonic()))  # it ends after its slice stopped
             if process.is_alive():
                 process.terminate()
         self._running.clear()
 
     def close(self):
         self.stop()
+        for process, connection in self._idle:
+            try:
+                connection.send(None)
+            except OSError:
+                pass
+            process.join(timeout=10)
+            if process.is_alive():
+                process.terminate()
+        self._idle.clear()
 
 
 def _check_reachable(address, timeout=5.0):

@@ -5,16 +5,20 @@ ready (no slice under way, slices left), it starts the one whose next stop point
 in the order given, so that every trial's curve grows together; with one slice at a time that is
 exactly "for each point, for each trial". A slice that fails (it raised, or its worker or node died)
 is reported with its error and started again from the trial's last landed slice, up to ``retries``
-more times; after that the trial is given up and the others go on. Ctrl-C (KeyboardInterrupt) stops
-the slices under way (a local one saves ``latest.pt`` first), keeps every landed slice and raises.
+more times; after that the trial is given up and the others go on. Ctrl-C (KeyboardInterrupt), or
+SIGTERM (a scheduler, ``docker stop``), stops the slices under way (a local one saves ``latest.pt``
+first), keeps every landed slice and raises KeyboardInterrupt.
 """
 import copy
+import signal
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
 from edubiped.cluster.runners import Failure
 from edubiped.cluster.trial import train_slice
+from edubiped.rl.training import _raise_terminated
 
 
 @dataclass
@@ -37,6 +41,8 @@ def run_trials(trials, runner, retries=2, on_landed=None, echo=print, slice_func
     order = {plan.key: i for i, plan in enumerate(trials)}
     running = {}  # handle -> plan
     given_up = {}
+    main_thread = threading.current_thread() is threading.main_thread()  # signals reach only the main thread
+    previous = signal.signal(signal.SIGTERM, _raise_terminated) if main_thread else None
     try:
         while True:
             busy = {plan.key for plan in running.values()}
@@ -75,3 +81,6 @@ def run_trials(trials, runner, retries=2, on_landed=None, echo=print, slice_func
     except KeyboardInterrupt:
         runner.stop()
         raise
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
