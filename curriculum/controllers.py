@@ -27,11 +27,18 @@ assistance differs only by the milestones each has reached, and the lesson is th
 import numpy as np
 
 
-def unassisted_episode(share, agent, episode, seed=0):
+def unassisted_episode(share, agent, episode, seed=0, help_seconds=0.0):
     """Whether episode number ``episode`` (0, 1, ...) of ``agent`` runs without help, with
-    probability ``share``: a draw from a generator keyed by (seed, agent, episode), so the same
-    episode gets the same answer after a resume, with no generator state to save."""
-    return share > 0.0 and np.random.default_rng((seed, agent, episode)).random() < share
+    probability ``share``, and when its help ends (s; drawn uniformly in [0, help_seconds]): draws
+    from a generator keyed by (seed, agent, episode), so the same episode gets the same answer after
+    a resume, with no generator state to save. Returns (unassisted, help_until); a helped episode
+    has help_until = inf."""
+    if share <= 0.0:
+        return False, np.inf
+    draw = np.random.default_rng((seed, agent, episode)).random(2)
+    if draw[0] >= share:
+        return False, np.inf
+    return True, float(draw[1] * help_seconds)
 
 
 class AgentCurriculumController:
@@ -47,11 +54,20 @@ class AgentCurriculumController:
         self.recent = []  # (τ, R) of the last n episodes (``episodes_averaged``), oldest first
         self.episodes = 0  # episodes ended so far
         self.helped = True  # whether the episode under way is helped (``unassisted_share``)
+        self.help_until = np.inf  # s: in an unhelped episode, when its help ends (``unassisted_help_seconds``)
 
     @property
     def scale(self):
-        """The assistance scale for the episode under way (0 in an unassisted one)."""
-        return self.curriculum.scale(self.lesson, self.milestones) if self.helped else 0.0
+        """The assistance scale of the lesson and milestones reached (an unhelped episode has it only
+        until ``help_until``: ``GlobalCurriculumController.scales``)."""
+        return self.curriculum.scale(self.lesson, self.milestones)
+
+    def draw_episode(self, k):
+        """Draw whether this agent's next episode (number ``self.episodes``) is helped."""
+        c = self.curriculum
+        unassisted, self.help_until = unassisted_episode(c.unassisted_share, k, self.episodes,
+                                                         help_seconds=c.unassisted_help_seconds)
+        self.helped = not unassisted
 
     def episode_ended(self, time_alive, distance, episode_return, target_speed):
         """Count a milestone, update ``ready``; returns True when this episode made the agent ready."""
@@ -79,7 +95,7 @@ class AgentCurriculumController:
     def state_dict(self):
         return {"lesson": self.lesson, "milestones": self.milestones, "expert_reward": self.expert_reward,
                 "ready": self.ready, "last": list(self.last), "recent": [list(x) for x in self.recent],
-                "episodes": self.episodes, "helped": self.helped}
+                "episodes": self.episodes, "helped": self.helped, "help_until": self.help_until}
 
     def load_state_dict(self, state):
         self.lesson, self.milestones = int(state["lesson"]), int(state["milestones"])
@@ -87,6 +103,7 @@ class AgentCurriculumController:
         self.last = tuple(state["last"])
         self.recent = [tuple(x) for x in state.get("recent", [self.last])]
         self.episodes, self.helped = int(state.get("episodes", 0)), bool(state.get("helped", True))
+        self.help_until = float(state.get("help_until", np.inf))
 
 
 class GlobalCurriculumController:
@@ -102,16 +119,21 @@ class GlobalCurriculumController:
         self.skill = skill
         self.agents = [AgentCurriculumController(curriculum) for _ in range(n_agents)]
         for k, agent in enumerate(self.agents):
-            agent.helped = not unassisted_episode(curriculum.unassisted_share, k, 0)
-        self._scales = np.array([agent.scale for agent in self.agents])
+            agent.draw_episode(k)
+        self._update_scales()
 
-    def scales(self):
-        """The assistance scale in force for each agent, (N,): kept up to date at each episode's end
-        (the only time it changes), so that a decision reads it without a Python call per agent."""
-        return self._scales
+    def scales(self, time=None):
+        """The assistance scale in force for each agent, (N,), at ``time`` (s, (N,): each agent's time
+        in its episode; None: its start). Kept up to date at each episode's end (the only time the
+        lessons change), so that a decision reads it without a Python call per agent; an unhelped
+        episode has its lesson's scale until its ``help_until``, then 0."""
+        if time is None:
+            return np.where(self._help_until > 0.0, self._scales, 0.0)
+        return np.where(np.asarray(time) < self._help_until, self._scales, 0.0)
 
     def _update_scales(self):
         self._scales = np.array([agent.scale for agent in self.agents])
+        self._help_until = np.array([agent.help_until for agent in self.agents])
 
     def lessons(self):
         return np.array([agent.lesson for agent in self.agents])
@@ -124,7 +146,8 @@ class GlobalCurriculumController:
     def _episode_ended(self, k, time_alive, distance, episode_return, target_speed):
         c, agent = self.curriculum, self.agents[k]
         agent.episodes += 1
-        helped, agent.helped = agent.helped, not unassisted_episode(c.unassisted_share, k, agent.episodes)
+        helped = agent.helped
+        agent.draw_episode(k)
         if not helped:  # practice without help: no milestone, no lesson change
             return []
         became_ready = agent.episode_ended(time_alive, distance, episode_return, target_speed)

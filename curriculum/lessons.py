@@ -22,7 +22,9 @@ the rule; this module holds the numbers and checks them.
 
 With ``unassisted_share`` u > 0, each episode of an agent is, with probability u, run without any
 help (drawn per agent and episode, ``controllers.unassisted_episode``); such an episode is practice
-at the final task and counts toward no milestone or lesson. A policy cannot lean on help that may
+at the final task and counts toward no milestone or lesson. With ``unassisted_help_seconds`` H > 0
+the help of such an episode goes away at a time drawn uniformly in [0, H] s instead of at its start:
+the policy also practises going on alone from the gait the help gave it. A policy cannot lean on help that may
 not be there: whatever it learned to do *against* the help fails in those episodes.
 
 ``CURRICULUM_KEYS`` is the one table of the ``[curriculum]`` keys (type, default, check, what is
@@ -62,6 +64,8 @@ CURRICULUM_KEYS = {
     "global_rule": (str, "majority", lambda s: s in RULES, '"independent", "first", "majority" or "mean"'),
     "unassisted_share": (float, 0.0, _in(0.0, 1.0), "a float in [0, 1] (the share of an agent's episodes run "
                          "without help, drawn per episode; 0 = the paper's: every episode helped)"),
+    "unassisted_help_seconds": (float, 0.0, _in(0.0, 3600.0), "seconds in [0, 3600] (an unassisted episode is "
+                                "still helped for a time drawn in [0, this] first: 0 = no help at all)"),
     "balance_stiffness": (float, 800.0, _in(0.0, 1e5), "N m/rad in [0, 1e5] (pelvis roll and pitch)"),
     "balance_damping": (float, 80.0, _in(0.0, 1e4), "N m s/rad in [0, 1e4]"),
     "heading_stiffness": (float, 200.0, _in(0.0, 1e5), "N m/rad in [0, 1e5] (pelvis yaw toward +x; 0 = off)"),
@@ -136,6 +140,7 @@ class Curriculum:
         self.rule = table["global_rule"]
         self.n = table["episodes_averaged"]
         self.unassisted_share = table["unassisted_share"]
+        self.unassisted_help_seconds = table["unassisted_help_seconds"]
         self.gains = {key: table[key] for key in GAIN_KEYS}
         self.max_torque, self.max_force = table["max_torque"], table["max_force"]
 

@@ -244,10 +244,13 @@ def test_the_single_env_reports_the_assistant_for_the_viewer():
 def test_unassisted_episodes_have_no_help_count_for_nothing_and_come_at_their_share():
     from curriculum.controllers import unassisted_episode
 
-    draws = [unassisted_episode(0.3, k, e) for k in range(20) for e in range(200)]
-    assert abs(np.mean(draws) - 0.3) < 0.03  # 4,000 draws: 3 standard deviations is 0.022
-    assert draws == [unassisted_episode(0.3, k, e) for k in range(20) for e in range(200)]  # the same again
-    assert not any(unassisted_episode(0.0, k, e) for k in range(5) for e in range(50))
+    draws = [unassisted_episode(0.3, k, e, help_seconds=10.0) for k in range(20) for e in range(200)]
+    assert abs(np.mean([alone for alone, _ in draws]) - 0.3) < 0.03  # 4,000 draws: 3 std is 0.022
+    assert draws == [unassisted_episode(0.3, k, e, help_seconds=10.0) for k in range(20) for e in range(200)]
+    ends = [until for alone, until in draws if alone]
+    assert all(0.0 <= until <= 10.0 for until in ends) and abs(np.mean(ends) - 5.0) < 0.5  # uniform in [0, H]
+    assert all(until == np.inf for alone, until in draws if not alone)
+    assert not any(unassisted_episode(0.0, k, e)[0] for k in range(5) for e in range(50))
 
     c = Curriculum({"enabled": True, "lessons": [1.0, 0.0], "milestone_time": 1.0, "milestone_count": 2,
                     "unassisted_share": 0.5, "global_rule": "independent"})
@@ -266,3 +269,30 @@ def test_unassisted_episodes_have_no_help_count_for_nothing_and_come_at_their_sh
     again.load_state_dict(g.state_dict())
     assert again.agents[0].helped == agent.helped and again.agents[0].episodes == 12
     assert again.scales()[0] == g.scales()[0]
+
+
+def test_an_unhelped_episode_keeps_its_help_until_its_time_then_none():
+    c = Curriculum({"enabled": True, "unassisted_share": 0.5, "unassisted_help_seconds": 10.0})
+    g = GlobalCurriculumController(c, 64)
+    until = np.array([agent.help_until for agent in g.agents])
+    alone = np.isfinite(until)
+    assert 0 < alone.sum() < 64
+    for t in (0.0, 2.5, 5.0, 9.9):
+        scales = g.scales(np.full(64, t))
+        assert np.all(scales[~alone] == 1.0) and np.all(scales[alone] == np.where(t < until[alone], 1.0, 0.0))
+
+
+def test_the_env_gives_an_unhelped_episode_no_servo():
+    from edubiped.envs import BipedVecEnv
+
+    def wrench(share):
+        table = {"enabled": True, "unassisted_share": share, "milestone_time": 3600.0}
+        env = BipedVecEnv(4, skill="walk", curriculum=Curriculum(table))
+        env.reset(seed=0)
+        info = env.step(np.zeros((4, env.single_action_space.shape[0])))[-1]
+        return np.abs(info["assist_wrench"]).sum(axis=1), info["assist_scale"]
+
+    helped, scale = wrench(0.0)
+    assert np.all(helped > 0.0) and np.all(scale == 1.0)
+    alone, scale = wrench(1.0)
+    assert np.all(alone == 0.0) and np.all(scale == 0.0)

@@ -289,7 +289,7 @@ class BipedVecEnv:
             self._start_random_pushes()
         if self.assistant is not None:  # the servo's targets and gains; the physics applies them every sub-step
             if len(self.skills) == 1:
-                self.assistant.set_forces(self.curriculum.scales(), self._target)
+                self.assistant.set_forces(self.curriculum.scales(self._steps * self.control_dt), self._target)
             else:
                 self._assist_by_skill()
         physics.step(self.model, scene, config["physics_dt"], config["decision_period"])
@@ -357,13 +357,14 @@ class BipedVecEnv:
     def assist_scales(self):
         """The Balance Assistant's scale for each agent (N,): its active skill's curriculum's (0 for a
         skill without one)."""
+        time = self._steps * self.control_dt  # each agent's time in its episode (an unhelped one's help ends)
         if len(self.skills) == 1:
-            return self.curriculum.scales()
+            return self.curriculum.scales(time)
         scales = np.zeros(self.num_envs)
         for s, name in enumerate(self.skills):
             if name in self.curricula:
                 mine = self.agent_skill == s
-                scales[mine] = self.curricula[name].scales()[mine]
+                scales[mine] = self.curricula[name].scales(time)[mine]
         return scales
 
     #: What a BalanceAssistant sets in the scene (its body servo's settings).
