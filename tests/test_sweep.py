@@ -74,7 +74,9 @@ def interrupting_slice(task, run_dir):
 def reference(tmp_path_factory):
     """The 2 x 2 grid trained once, uninterrupted, one trial after another: the numbers to match."""
     root = tmp_path_factory.mktemp("reference")
+    ray_before = "ray" in sys.modules
     rows, lines = sweep(root)
+    assert ray_before or "ray" not in sys.modules  # trials on this machine never import Ray
     return root / "s", rows, lines
 
 
@@ -138,7 +140,6 @@ def test_a_sweep_trains_every_combination_and_seed_and_summarises(tmp_path, refe
     assert float(summary[0]["final_return_mean"]) == pytest.approx(sum(finite[-5:]) / len(finite[-5:]), rel=1e-5)
     assert (root / "curves.png").stat().st_size > 1000 and "| 0.001 | 0.99 | 1 | 1,024 |" in (root / "summary.md").read_text()
     assert lines[0].startswith("sweep stand: 4 combinations") and lines[-9].startswith("done:") and lines[-4].startswith("| 0.001 | 0.99 |")
-    assert "ray" not in sys.modules  # trials on this machine never import Ray
 
 
 def test_seeds_give_separate_runs_and_a_spread(tmp_path):
@@ -176,6 +177,7 @@ def test_a_failing_trial_is_retried_then_reported_while_the_others_finish(tmp_pa
     assert [trials[name]["status"] for name in NAMES] == ["done", "done", "failed", "done"]
     assert "every time" in trials[NAMES[2]]["error"] and trials[NAMES[2]]["attempts"] == "2"
     assert [row["combination"] for row in rows] == [NAMES[0], NAMES[1], NAMES[3]]
+    assert list(rows.given_up) == [f"{NAMES[2]}/seed_0"]  # the command exits 1 for it
     rows, lines = sweep(tmp_path)  # fixed: the given-up trial continues from its first slice's checkpoint
     assert [row["combination"] for row in rows] == NAMES
     for name in NAMES:

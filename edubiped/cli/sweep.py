@@ -56,7 +56,7 @@ def register(main, bench):
 
         with one_line_errors():
             try:
-                run_sweep(config, grid, seeds=seeds, steps=steps, run_id=run_id, results_dir=results_dir,
+                rows = run_sweep(config, grid, seeds=seeds, steps=steps, run_id=run_id, results_dir=results_dir,
                           overrides=overrides, slice_steps=slice_steps, ray_address=ray_address, parallel=parallel,
                           cpus_per_trial=cpus_per_trial, retries=retries, echo=click.echo,
                           progress=Progress(unit="steps", desc=f"sweep {config}"))
@@ -65,3 +65,6 @@ def register(main, bench):
             except KeyboardInterrupt:
                 click.echo("interrupted: every finished trial slice is kept; run the same command to resume")
                 raise SystemExit(EXIT_CODES["SIGINT"]) from None
+            if rows.given_up:
+                raise click.ClickException(f"{len(rows.given_up)} trial(s) given up (listed above and in trials.csv); "
+                                           "run the same command to try them again")

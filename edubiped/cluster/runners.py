@@ -215,7 +215,7 @@ class RayRunner:
     Ray retries nothing itself (``max_retries=0``): the scheduler retries and reports every failure.
     """
 
-    def __init__(self, address=None, cpus_per_trial=1, echo=print):
+    def __init__(self, address=None, cpus_per_trial=1):
         ray = self.ray = _import_ray()
         self.cpus_per_trial = cpus_per_trial
         self.threads = cpus_per_trial
@@ -281,9 +281,9 @@ class RayRunner:
         self.ray.shutdown()
 
 
-def make_runner(ray_address=None, parallel=1, cpus_per_trial=1, echo=print):
+def make_runner(ray_address=None, parallel=1, cpus_per_trial=1):
     """``ray_address`` None: on this machine (``parallel`` side by side, or one after another);
     otherwise a RayRunner ("" = Ray's default). Ray is imported only for the latter."""
     if ray_address is not None:
-        return RayRunner(ray_address, cpus_per_trial=cpus_per_trial, echo=echo)
+        return RayRunner(ray_address, cpus_per_trial=cpus_per_trial)
     return ProcessRunner(parallel) if parallel > 1 else SerialRunner()

@@ -17,7 +17,7 @@ import os
 import socket
 import tempfile
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from edubiped.files import atomic_write
@@ -45,7 +45,6 @@ class SliceTask:
     stop_at_env_steps: int
     after: tuple = None
     attempt: int = 1
-    extra: dict = field(default_factory=dict)
 
 
 def _quiet(line):

@@ -161,7 +161,7 @@ def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="res
     if progress is not None:
         echo = progress.write
         progress.start(total=slices_total, done=slices_done)
-    runner = make_runner(ray_address, parallel, cpus_per_trial, echo)  # after the checks: Ray may take a while
+    runner = make_runner(ray_address, parallel, cpus_per_trial)  # after the checks: Ray may take a while
     echo(f"experiment {name}: {len(spec['arms'])} arms x {seeds} seeds, {steps:,} env steps each, "
          f"unassisted evaluation every {eval_every:,} steps ({eval_episodes} episodes of {eval_seconds:g} s) "
          f"into {root}/, on {runner.where}")

@@ -42,6 +42,11 @@ FINAL_UPDATES = 5
 TRIAL_FILE = "trial.json"
 
 
+class SweepSummary(list):
+    """The summary rows (one dict per combination), and ``given_up``: {trial: its last error}."""
+    given_up = {}
+
+
 def split_values(text):
     """``"1e-4,3e-4"`` -> ``["1e-4", "3e-4"]``; commas inside [...] or quotes stay (``[0.5,1.0],1.2``)."""
     values, depth, quote, current = [], 0, None, ""
@@ -146,7 +151,8 @@ def _finished(run_dir):
 def run_sweep(config_name, grid_specs, seeds=3, steps=None, run_id=None, results_dir="results", overrides=(),
               slice_steps=250_000, ray_address=None, parallel=1, cpus_per_trial=1, retries=2, echo=print,
               progress=None, slice_function=None):
-    """Train every combination x seed (module docstring); returns the summary rows. ``steps``: env
+    """Train every combination x seed (module docstring); returns the summary rows (a ``SweepSummary``:
+    its ``given_up`` names the trials given up, with their errors). ``steps``: env
     steps per trial (None: each combination's ``ppo.max_steps``). ``ray_address`` / ``parallel`` /
     ``cpus_per_trial``: where the trials run (``edubiped.cluster.runners.make_runner``); a failed slice
     is tried ``retries`` more times. ``progress`` (an ``edubiped.progress.Progress``) counts env steps.
@@ -192,7 +198,7 @@ def run_sweep(config_name, grid_specs, seeds=3, steps=None, run_id=None, results
     if progress is not None:
         echo = progress.write
         progress.start(total=total, done=sum(done_steps.values()))
-    runner = make_runner(ray_address, parallel, cpus_per_trial, echo)  # after the checks: Ray may take a while
+    runner = make_runner(ray_address, parallel, cpus_per_trial)  # after the checks: Ray may take a while
     keys = ", ".join(f"{key} ({len(values)})" for key, values in grid)
     echo(f"sweep {config_name}: {len(combinations)} combinations of {keys} x {seeds} seeds = {len(plans)} trials "
          f"into {root}/ ({finished} finished already), on {runner.where}")
@@ -222,7 +228,8 @@ def run_sweep(config_name, grid_specs, seeds=3, steps=None, run_id=None, results
         finally:
             runner.close()
             _write_trials(root, plans, grid)
-    rows = summarise(root, combinations, grid, seeds)
+    rows = SweepSummary(summarise(root, combinations, grid, seeds))
+    rows.given_up = given_up
     lines = [f"done: {root}/summary.md (summary.csv, trials.csv, curves.png beside it)", *summary_table(rows, grid)]
     lines += [f"given up: {key}: {error}; run the same command to try it again" for key, error in given_up.items()]
     if progress is not None:
