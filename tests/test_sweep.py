@@ -256,3 +256,29 @@ def test_on_a_local_ray_cluster_the_same_numbers_retries_and_resume(tmp_path, re
         run_dir = tmp_path / "s" / name / "seed_0"
         assert numbers(run_dir) == numbers(reference[0] / name / "seed_0")
         assert (run_dir / "checkpoints" / "latest.pt").exists() and (run_dir / "config.toml").exists()
+
+
+@pytest.mark.slow
+def test_an_experiment_on_a_local_ray_cluster_matches_the_local_one(tmp_path):
+    """`edubiped experiment curriculum --ray` (tiny, the biped): the same evaluation rows and metrics as
+    the same experiment run here, its run folders complete on this machine."""
+    pytest.importorskip("ray")
+    if not _netns_ok():
+        pytest.skip("cannot make a network namespace here (unshare -n needs root)")
+    tiny = sum((["--set", s] for s in TOY[1:]), [])  # the biped, tiny networks
+    args = ["experiment", "curriculum", "--steps", "1024", "--seeds", "1", "--eval-every", "512",
+            "--eval-episodes", "1", "--eval-seconds", "0.3", *tiny]
+    local = CliRunner().invoke(main, [*args, "--results-dir", str(tmp_path / "local")])
+    assert local.exit_code == 0, local.output
+    command = " ".join(f"'{a}'" for a in [sys.executable, "-m", "edubiped", *args, "--results-dir",
+                                          str(tmp_path / "ray"), "--ray"])
+    done = subprocess.run(["timeout", "300", "unshare", "-n", "sh", "-c", f"ip link set lo up && exec {command}"],
+                          capture_output=True, text=True, env={**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}, timeout=330)
+    assert done.returncode == 0 and "on Ray (local" in done.stdout, done.stdout[-3000:] + done.stderr[-3000:]
+    for arm in ("curriculum", "no_curriculum"):
+        here, there = (tmp_path / where / "curriculum" / arm / "seed_0" for where in ("local", "ray"))
+        assert numbers(here) == numbers(there)
+        rows = [[{k: v for k, v in row.items() if k != "wall_seconds"} for row in csv.DictReader(open(d / "eval.csv"))]
+                for d in (here, there)]
+        assert rows[0] == rows[1] and len(rows[0]) == 2
+        assert (there / "checkpoints" / "latest.pt").exists()
