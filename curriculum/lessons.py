@@ -47,9 +47,10 @@ def _in(low, high, low_open=False):
 
 
 #: The ``[curriculum]`` keys: (type, default, check, what is valid). Gains are at scale 1 (the first
-#: lesson). T = 3 s because fully assisted episodes of the untrained walker last about 2 s and reach
-#: about 5 s within the first million steps (measured: docs/curriculum.md); a T they never reach would
-#: never withdraw anything.
+#: lesson): strong enough that the first lesson holds the untrained biped up (800 N m/rad capped at
+#: 300 N m did not: docs/results.md, examples/does_the_help_hold_it_up.py). The paper gives no T, k,
+#: z or L; the defaults are the first design's (time-alive milestones of 3 s), and walk.toml sets
+#: its own (milestones of distance), with the measurements behind them.
 CURRICULUM_KEYS = {
     "enabled": (bool, False, None, "true or false (the shipped walk, stand and paper configs turn it on)"),
     "lessons": (object, [1.0, 0.6, 0.35, 0.2, 0.1, 0.0], _lessons,
@@ -66,15 +67,15 @@ CURRICULUM_KEYS = {
                          "without help, drawn per episode; 0 = the paper's: every episode helped)"),
     "unassisted_help_seconds": (float, 0.0, _in(0.0, 3600.0), "seconds in [0, 3600] (an unassisted episode is "
                                 "still helped for a time drawn in [0, this] first: 0 = no help at all)"),
-    "balance_stiffness": (float, 800.0, _in(0.0, 1e5), "N m/rad in [0, 1e5] (pelvis roll and pitch)"),
-    "balance_damping": (float, 80.0, _in(0.0, 1e4), "N m s/rad in [0, 1e4]"),
+    "balance_stiffness": (float, 2000.0, _in(0.0, 1e5), "N m/rad in [0, 1e5] (pelvis roll and pitch)"),
+    "balance_damping": (float, 200.0, _in(0.0, 1e4), "N m s/rad in [0, 1e4]"),
     "heading_stiffness": (float, 200.0, _in(0.0, 1e5), "N m/rad in [0, 1e5] (pelvis yaw toward +x; 0 = off)"),
     "heading_damping": (float, 20.0, _in(0.0, 1e4), "N m s/rad in [0, 1e4]"),
     "lateral_stiffness": (float, 400.0, _in(0.0, 1e5), "N/m in [0, 1e5] (toward the path y = 0)"),
     "lateral_damping": (float, 80.0, _in(0.0, 1e4), "N s/m in [0, 1e4]"),
     "propel_damping": (float, 150.0, _in(0.0, 1e4), "N s/m in [0, 1e4] (forward, when slower than the target)"),
     "brake_damping": (float, 150.0, _in(0.0, 1e4), "N s/m in [0, 1e4] (backward, when faster than the target)"),
-    "max_torque": (float, 300.0, _in(0.0, 1e4), "N m in [0, 1e4] (bound on the balancing torque)"),
+    "max_torque": (float, 1000.0, _in(0.0, 1e4), "N m in [0, 1e4] (bound on the balancing torque)"),
     "max_force": (float, 300.0, _in(0.0, 1e4), "N in [0, 1e4] (bound on the lateral plus forward force)"),
 }
 

@@ -164,7 +164,7 @@ def test_the_monitor_writes_one_row_per_change(tmp_path):
     monitor.record(12345, "walk", changes[0])
     rows = list(csv.DictReader(open(tmp_path / "curriculum.csv")))
     assert len(rows) == 1 and rows[0]["env_step"] == "12345" and rows[0]["lesson"] == "1"
-    assert float(rows[0]["scale"]) == 0.5 and float(rows[0]["balance_stiffness"]) == 400.0
+    assert float(rows[0]["scale"]) == 0.5 and float(rows[0]["balance_stiffness"]) == 0.5 * c.gains["balance_stiffness"]
     assert float(rows[0]["time"]) == 15.0 and float(rows[0]["return"]) == 42.0
     assert CurriculumMonitor(tmp_path / "curriculum.csv", c).load(up_to_env_step=100).rows == []
 
