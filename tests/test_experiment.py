@@ -43,13 +43,13 @@ def test_a_resumed_run_keeps_its_own_config(tmp_path):
                    eval_seconds=0.3, echo=lambda line: None, extra_overrides=TINY)
     lines = []
     run_experiment("curriculum", steps=1024, seeds=1, results_dir=tmp_path, eval_every=512, eval_episodes=1,
-                   eval_seconds=0.3, echo=lines.append, extra_overrides=[*TINY, "curriculum.milestone_time=9.0"])
+                   eval_seconds=0.3, echo=lines.append, extra_overrides=[*TINY, "curriculum.milestone_time=7.25"])
     notes = [line for line in lines if line.startswith("note:")]
     assert len(notes) == 2 and all("curriculum.milestone_time" in note for note in notes)  # once per run (2 arms)
     from edubiped.rl.training import load_run_config
 
     own = load_run_config(tmp_path / "curriculum" / "curriculum" / "seed_0")
-    assert own["curriculum"]["milestone_time"] != 9.0 and own["ppo"]["max_steps"] == 512
+    assert own["curriculum"]["milestone_time"] != 7.25 and own["ppo"]["max_steps"] == 512
     evals = list(csv.DictReader(open(tmp_path / "curriculum" / "curriculum" / "seed_0" / "eval.csv")))
     assert [int(float(row["env_steps"])) for row in evals] == [512, 1024]
 
