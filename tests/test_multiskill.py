@@ -268,8 +268,10 @@ def test_a_checkpoint_holds_every_policy_and_resumes_exactly(tmp_path):
         assert torch.equal(a.normalizer.mean, b.normalizer.mean)
     rows = [multiskill.MetricsLog(tmp_path / run / "metrics.csv").load().rows for run in ("straight", "resumed")]
     drop = ("rollout_seconds", "update_seconds", "steps_per_second", "wall_seconds")
-    assert [{k: v for k, v in r.items() if k not in drop} for r in rows[0]] == \
-        [{k: v for k, v in r.items() if k not in drop} for r in rows[1]]
+    def same(row):  # NaN (no episode ended in an update) compares equal to NaN here
+        return {k: "nan" if isinstance(v, float) and v != v else v for k, v in row.items() if k not in drop}
+
+    assert [same(r) for r in rows[0]] == [same(r) for r in rows[1]]
     policies = multiskill.load_skill_policies(tmp_path / "resumed")
     assert set(policies) == {"stand", "walk"} and policies["walk"] is not policies["stand"]
 
