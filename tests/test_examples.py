@@ -17,7 +17,8 @@ EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
 NUMBER = r"([-+]?\d+(?:\.\d+)?)"
 #: Each script's test below; a new script needs one (test_every_script_is_tested).
 TESTED = {"drop_biped.py", "pd_step_response.py", "train_stand_quickly.py", "walk_with_the_shipped_policy.py",
-          "push_the_walker.py", "assisted_and_alone.py", "does_the_help_hold_it_up.py", "walk_backwards.py"}
+          "push_the_walker.py", "assisted_and_alone.py", "does_the_help_hold_it_up.py", "walk_backwards.py",
+          "train_your_own_walker.py"}
 
 
 def run(script, *args, expect_failure=False):
@@ -186,3 +187,91 @@ def test_walk_backwards_is_one_more_skill():
                for skill in ("stand", "walk", "walk_backwards")}
     # Standing still is what stand asks; a target of -0.5 m/s is missed by less than one of +1.0 m/s.
     assert returns["stand"] > returns["walk_backwards"] > returns["walk"], returns
+
+
+# ----- the closing chapter: train your own walker (docs/walker.md) ----------------------------------------
+SOLUTIONS = pathlib.Path(__file__).resolve().parent / "solutions"
+TRAINED = ("5.1", "5.2", "6.1")  # the pieces the toy run trains with (7.1 needs the biped's curriculum)
+
+
+def walker_pieces(out):
+    """{exercise: its status in the table of pieces} (yours, yours (!), not done yet, broken)."""
+    return dict(re.findall(r"^  (\d\.\d) .{19} (yours \(!\)|yours|not done yet|broken) ", out, re.M))
+
+
+def test_train_your_own_walker_trains_with_the_solutions(tmp_path):
+    out = run("train_your_own_walker.py", "--path", SOLUTIONS, "--quick", "--results-dir", tmp_path)
+    assert walker_pieces(out) == {e: "yours" for e in ("5.1", "5.2", "6.1", "7.1", "4.1", "2.5", "2.4")}, out
+    assert "7 of 7 pieces are yours" in out and "DIFFERS" not in out
+    assert "graded only (edubiped grade), not used by training: 1.1, 1.2, 2.1, 2.2, 2.3, 2.6, 3.1" in out
+    # really used: 2 updates call the GAE and the explained variance once each, 2 x 3 epochs x 4
+    # minibatches call each loss 24 times; and the run is the package's to float32 rounding
+    assert "5.1 compute_gae: yours, called: compute_gae 2 times" in out, out
+    assert "5.2 clipped losses: yours, called: clipped_surrogate_loss 24 times, clipped_value_loss 24 times" in out
+    assert "6.1 explained_variance: yours, called: explained_variance 2 times" in out
+    assert "7.1 milestone rule: none in this run (no curriculum)" in out
+    (difference,) = numbers(rf"largest weight difference {NUMBER}(?:e[-+]\d+)? \(the same run\)", out)
+    assert difference <= 1e-4, out
+    episodes, mean_return, length, falls = numbers(
+        rf"evaluation, alone: {NUMBER} episodes, mean return {NUMBER}, mean length {NUMBER} steps, {NUMBER} falls", out)
+    assert episodes == 4 and mean_return > 0 and 0 < length <= 100 and falls == 0  # the toy's rewards are positive
+    for run_id in ("walker", "walker-package"):
+        with open(tmp_path / run_id / "metrics.csv") as handle:
+            assert [row["env_steps"] for row in csv.DictReader(handle)] == ["512", "1024"]
+        assert (tmp_path / run_id / "checkpoints" / "latest.pt").stat().st_size > 10_000
+
+
+def test_train_your_own_walker_falls_back_on_the_untouched_exercises(tmp_path):
+    out = run("train_your_own_walker.py", "--quick", "--results-dir", tmp_path)  # --path docs/examples
+    assert walker_pieces(out) == {e: "not done yet" for e in ("5.1", "5.2", "6.1", "7.1", "4.1", "2.5", "2.4")}, out
+    assert "0 of 7 pieces are yours" in out and "NotImplementedError: Exercise 5.1: write compute_gae" in out
+    assert out.count("-> the package's own trains") == 3, out  # 5.1, 5.2, 6.1; 7.1 is not in a toy run
+    for exercise in TRAINED:
+        assert re.search(rf"^  {exercise} [\w ]+: the package's \(not done\)$", out, re.M), out
+    assert "with the package's pieces only:" in out
+    assert "largest weight difference 0.00e+00 (nothing of yours trained: the same run)" in out
+
+
+def test_train_your_own_walker_trains_a_wrong_piece_and_skips_a_broken_one(tmp_path):
+    answers = tmp_path / "answers"
+    answers.mkdir()
+    gae = (SOLUTIONS / "ex5_1_gae.py").read_text(encoding="utf-8")
+    (answers / "ex5_1_gae.py").write_text(gae + """
+
+_right = compute_gae
+
+
+def compute_gae(rewards, values, next_values, terminated, segment_ends, gamma, lambd):
+    return _right(rewards, values, next_values, terminated, segment_ends, gamma, 0.0)  # forgets λ
+""", encoding="utf-8")
+    (answers / "ex6_1_explained_variance.py").write_text("def explained_variance(v, r)\n    return 1\n")
+    out = run("train_your_own_walker.py", "--path", answers, "--quick", "--results-dir", tmp_path)
+    pieces = walker_pieces(out)
+    assert pieces["5.1"] == "yours (!)" and pieces["6.1"] == "broken" and pieces["5.2"] == "not done yet", out
+    assert "DIFFERS from the package's by up to" in out and "`edubiped grade 5.1` says where" in out
+    assert "could not import ex6_1_explained_variance.py: SyntaxError at line 1" in out
+    assert "no file ex5_2_ppo_loss.py" in out
+    assert "5.1 compute_gae: yours, called: compute_gae 2 times" in out
+    assert "6.1 explained_variance: the package's (broken)" in out
+    (difference,) = numbers(rf"largest weight difference {NUMBER}(?:e[-+]\d+)? \(different runs\)", out)
+    assert difference > 1e-4, out  # the wrong GAE trained: another run than the package's
+
+
+def test_train_your_own_walker_runs_the_biped_curriculum_with_your_milestone_rule(tmp_path):
+    """The one piece that needs the biped: 2 updates of 1024 steps, 4 agents, episodes of 50 decisions (~10 s)."""
+    out = run("train_your_own_walker.py", "--path", SOLUTIONS, "--steps", 2048, "--set", "env.num_agents=4",
+              "--set", "ppo.buffer_size=1024", "--set", "ppo.batch_size=512", "--set", "env.episode_steps=50",
+              "--set", "ppo.num_layers=2", "--set", "ppo.hidden_units=32", "--results-dir", tmp_path)
+    assert "on the biped env (skill walk) with your compute_gae, your clipped losses, your explained_variance, " \
+           "your milestone rule:" in out, out
+    assert len(re.findall(r"^update\s+\d+ .* lesson 0\.0 assist 1\.00 ", out, re.M)) == 2, out
+    scale_calls, episodes_ended = numbers(
+        rf"7\.1 milestone rule: yours, called: assistance_scale {NUMBER} times, episode_ended {NUMBER} times", out)
+    assert episodes_ended >= 4 and scale_calls >= episodes_ended, out  # each agent's episodes end through it
+    assert "clipped_value_loss 0 times" in out and "--set ppo.clip_value_loss=true" in out  # the configs' default
+    assert f"edubiped play {tmp_path / 'walker'} --headless --record walker.mp4" in out
+
+
+def test_train_your_own_walker_refuses_a_missing_folder(tmp_path):
+    err = run("train_your_own_walker.py", "--path", tmp_path / "nowhere", "--quick", expect_failure=True)
+    assert len(err.strip().splitlines()) == 1 and "is not a folder" in err, err
