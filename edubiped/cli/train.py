@@ -156,6 +156,13 @@ def register(main, bench):
             if key == "reward_terms":
                 for name, term in value.items():
                     click.echo(f"  {'reward: ' + name:<24} {_format_value(term)}")
+            elif key == "gait":
+                for name, figure in value.items():
+                    if name == "mean_abs_torque":
+                        click.echo("  gait: mean |torque| (N m) " + ", ".join(
+                            f"{joint} {torque:.0f}" for joint, torque in figure.items()))
+                    else:
+                        click.echo(f"  {'gait: ' + name:<24} {_format_value(figure)}")
             else:
                 click.echo(f"{key:<26} {_format_value(value)}")
 

@@ -27,6 +27,7 @@ import torch
 
 from curriculum import Curriculum, CurriculumMonitor
 from edubiped import config as config_module
+from edubiped.biped.gait import GaitRecorder
 from edubiped.files import RESUME_HINT, atomic_write_text
 from edubiped.rl.checkpoints import (check_compatible, find_checkpoint, load_checkpoint, load_policy,
                                      save_checkpoint)
@@ -289,7 +290,8 @@ def evaluate_run(run_dir, episodes=10, seed=1, checkpoint="latest", num_agents=N
 
     Forward speed is the mean of ``info["pelvis_velocity"][:, 0]`` over all steps; distance per episode
     is Σ v_x·dt using the env's ``control_dt`` (or ``dt``) if it has one; falls count episodes that
-    ended with ``info["fell"]``.
+    ended with ``info["fell"]``. ``gait``: the gait figures of the biped's episodes
+    (``edubiped.biped.gait``: pelvis height, flight, strides per second, phase, symmetry, effort).
     """
     run_dir = Path(run_dir)
     config = load_run_config(run_dir)
@@ -306,6 +308,7 @@ def evaluate_run(run_dir, episodes=10, seed=1, checkpoint="latest", num_agents=N
     returns, lengths, distances, fell_flags = [], [], [], []
     term_sums, speed_sum, step_count = {}, 0.0, 0
     max_steps = 1_000_000 // n + 1000  # a safety net for envs whose episodes never end
+    gait = GaitRecorder(env) if hasattr(env, "scene") else None  # the biped (the toy env has no gait)
     if progress is not None:
         progress.start(total=episodes)
     for _ in range(max_steps):
@@ -319,6 +322,8 @@ def evaluate_run(run_dir, episodes=10, seed=1, checkpoint="latest", num_agents=N
             if dt is not None:
                 distance += vx * dt
         done = np.asarray(terminated) | np.asarray(truncated)
+        if gait is not None:
+            gait.record(env, info, done)
         if "_episode" in info:
             for i in np.flatnonzero(np.asarray(info["_episode"])):
                 returns.append(float(info["episode"]["r"][i]))
@@ -346,4 +351,5 @@ def evaluate_run(run_dir, episodes=10, seed=1, checkpoint="latest", num_agents=N
         "mean_forward_speed": speed_sum / step_count if has_speed else float("nan"),
         "mean_distance": float(np.mean(distances[:k])) if k else float("nan"),
         "reward_terms": {name: total / step_count for name, total in term_sums.items()},
+        "gait": gait.figures() if gait is not None else {},
     }
