@@ -52,22 +52,12 @@ class AgentCurriculumController:
         self.ready = False
         self.last = (0.0, 0.0)  # (τ, R) of the last episode
         self.recent = []  # (τ, R) of the last n episodes (``episodes_averaged``), oldest first
-        self.episodes = 0  # episodes ended so far
-        self.helped = True  # whether the episode under way is helped (``unassisted_share``)
-        self.help_until = np.inf  # s: in an unhelped episode, when its help ends (``unassisted_help_seconds``)
 
     @property
     def scale(self):
         """The assistance scale of the lesson and milestones reached (an unhelped episode has it only
-        until ``help_until``: ``GlobalCurriculumController.scales``)."""
+        until its help ends: ``GlobalCurriculumController.scales``)."""
         return self.curriculum.scale(self.lesson, self.milestones)
-
-    def draw_episode(self, k):
-        """Draw whether this agent's next episode (number ``self.episodes``) is helped."""
-        c = self.curriculum
-        unassisted, self.help_until = unassisted_episode(c.unassisted_share, k, self.episodes,
-                                                         help_seconds=c.unassisted_help_seconds)
-        self.helped = not unassisted
 
     def episode_ended(self, time_alive, distance, episode_return, target_speed):
         """Count a milestone, update ``ready``; returns True when this episode made the agent ready."""
@@ -94,16 +84,13 @@ class AgentCurriculumController:
 
     def state_dict(self):
         return {"lesson": self.lesson, "milestones": self.milestones, "expert_reward": self.expert_reward,
-                "ready": self.ready, "last": list(self.last), "recent": [list(x) for x in self.recent],
-                "episodes": self.episodes, "helped": self.helped, "help_until": self.help_until}
+                "ready": self.ready, "last": list(self.last), "recent": [list(x) for x in self.recent]}
 
     def load_state_dict(self, state):
         self.lesson, self.milestones = int(state["lesson"]), int(state["milestones"])
         self.expert_reward, self.ready = float(state["expert_reward"]), bool(state["ready"])
         self.last = tuple(state["last"])
         self.recent = [tuple(x) for x in state.get("recent", [self.last])]
-        self.episodes, self.helped = int(state.get("episodes", 0)), bool(state.get("helped", True))
-        self.help_until = float(state.get("help_until", np.inf))
 
 
 class GlobalCurriculumController:
@@ -118,8 +105,13 @@ class GlobalCurriculumController:
         self.curriculum = curriculum
         self.skill = skill
         self.agents = [AgentCurriculumController(curriculum) for _ in range(n_agents)]
-        for k, agent in enumerate(self.agents):
-            agent.draw_episode(k)
+        # Which episodes are helped (``unassisted_share``): per agent, episodes ended so far and when
+        # the help of the episode under way ends (s; inf: helped throughout). Kept here, not in the
+        # agent controller, so the milestone rule stays the paper's (and exercise 7.1's).
+        self._episodes = np.zeros(n_agents, np.int64)
+        self._help_until = np.full(n_agents, np.inf)
+        for k in range(n_agents):
+            self._draw_episode(k)
         self._update_scales()
 
     def scales(self, time=None):
@@ -133,7 +125,16 @@ class GlobalCurriculumController:
 
     def _update_scales(self):
         self._scales = np.array([agent.scale for agent in self.agents])
-        self._help_until = np.array([agent.help_until for agent in self.agents])
+
+    def _draw_episode(self, k):
+        """Whether agent k's next episode (number ``_episodes[k]``) is helped, and until when."""
+        c = self.curriculum
+        self._help_until[k] = unassisted_episode(c.unassisted_share, k, int(self._episodes[k]),
+                                                 help_seconds=c.unassisted_help_seconds)[1]
+
+    def helped(self, k):
+        """Whether agent k's episode under way is helped throughout."""
+        return self._help_until[k] == np.inf
 
     def lessons(self):
         return np.array([agent.lesson for agent in self.agents])
@@ -145,9 +146,9 @@ class GlobalCurriculumController:
 
     def _episode_ended(self, k, time_alive, distance, episode_return, target_speed):
         c, agent = self.curriculum, self.agents[k]
-        agent.episodes += 1
-        helped = agent.helped
-        agent.draw_episode(k)
+        helped = self.helped(k)
+        self._episodes[k] += 1
+        self._draw_episode(k)
         if not helped:  # practice without help: no milestone, no lesson change
             return []
         became_ready = agent.episode_ended(time_alive, distance, episode_return, target_speed)
@@ -181,9 +182,13 @@ class GlobalCurriculumController:
         return [dict(event, agent=-1, lesson=agent.lesson, scale=c.scale(agent.lesson, agent.milestones), expert_reward=expert)]
 
     def state_dict(self):
-        return {"skill": self.skill, "agents": [agent.state_dict() for agent in self.agents]}
+        return {"skill": self.skill, "agents": [agent.state_dict() for agent in self.agents],
+                "episodes": self._episodes.tolist(), "help_until": self._help_until.tolist()}
 
     def load_state_dict(self, state):
         for agent, agent_state in zip(self.agents, state["agents"]):
             agent.load_state_dict(agent_state)
+        if "episodes" in state:  # checkpoints from before unassisted episodes: every episode helped
+            self._episodes[:] = state["episodes"]
+            self._help_until[:] = state["help_until"]
         self._update_scales()

@@ -258,7 +258,7 @@ def test_unassisted_episodes_have_no_help_count_for_nothing_and_come_at_their_sh
     agent = g.agents[0]
     seen = []
     for _ in range(12):  # every episode long enough for a milestone: only the helped ones count
-        helped, before = agent.helped, agent.milestones
+        helped, before = g.helped(0), agent.milestones
         assert g.scales()[0] == (c.scale(agent.lesson, agent.milestones) if helped else 0.0)
         g.episode_ended(0, 5.0, 5.0, 1.0, 1.0)
         seen.append(helped)
@@ -267,14 +267,14 @@ def test_unassisted_episodes_have_no_help_count_for_nothing_and_come_at_their_sh
     assert 0 < sum(seen) < len(seen)  # both kinds came up
     again = GlobalCurriculumController(c, 1)
     again.load_state_dict(g.state_dict())
-    assert again.agents[0].helped == agent.helped and again.agents[0].episodes == 12
+    assert again.helped(0) == g.helped(0) and again.state_dict()["episodes"] == [12]
     assert again.scales()[0] == g.scales()[0]
 
 
 def test_an_unhelped_episode_keeps_its_help_until_its_time_then_none():
     c = Curriculum({"enabled": True, "unassisted_share": 0.5, "unassisted_help_seconds": 10.0})
     g = GlobalCurriculumController(c, 64)
-    until = np.array([agent.help_until for agent in g.agents])
+    until = np.array(g.state_dict()["help_until"])
     alone = np.isfinite(until)
     assert 0 < alone.sum() < 64
     for t in (0.0, 2.5, 5.0, 9.9):
