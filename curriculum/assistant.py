@@ -5,6 +5,7 @@ Per agent, with s its assistance scale (``lessons.Curriculum.scale``) and the ga
 ``[curriculum]`` table:
 
     balancing torque   N = s K_b (e - dt ω⁺) - s D_b ω⁺      roll and pitch toward upright
+                       (about pitch times ``pitch_share``)
                        (and s K_h, s D_h about z: heading toward +x, when heading_stiffness > 0)
     lateral force      F_y = s K_l (0 - y - dt ẏ⁺) - s D_l ẏ⁺   toward the forward path y = 0
     forward force      F_x = s D_p (v̂ - ẋ⁺)  when slower than the target v̂ (propelling),
@@ -56,6 +57,7 @@ class BalanceAssistant:
         self.body = body
         self.gains = dict(curriculum.gains)
         self.max_torque, self.max_force = curriculum.max_torque, curriculum.max_force
+        self.pitch_share = curriculum.table["pitch_share"]
         scene.servo_target_rotation[:] = np.eye(3)  # upright, facing +x
         scene.servo_target_velocity[:] = 0.0
         scene.servo_max[:] = (self.max_torque, self.max_force)
@@ -71,12 +73,14 @@ class BalanceAssistant:
         forward_speed, height = root_heading_and_velocity(scene.q, scene.v)
         slower = forward_speed < target_speed
         stiffness, damping = scene.servo_stiffness, scene.servo_damping
-        stiffness[:, 0] = stiffness[:, 1] = s * g["balance_stiffness"]
+        stiffness[:, 0] = s * g["balance_stiffness"]  # about x, the path: roll
+        stiffness[:, 1] = s * g["balance_stiffness"] * self.pitch_share  # about y: pitch
         stiffness[:, 2] = s * g["heading_stiffness"]
         stiffness[:, 3] = 0.0  # no spring along the path: the forward force is a damper toward v̂
         stiffness[:, 4] = s * g["lateral_stiffness"]
         stiffness[:, 5] = 0.0  # no vertical support
-        damping[:, 0] = damping[:, 1] = s * g["balance_damping"]
+        damping[:, 0] = s * g["balance_damping"]
+        damping[:, 1] = s * g["balance_damping"] * self.pitch_share
         damping[:, 2] = s * g["heading_damping"]
         damping[:, 3] = s * np.where(slower, g["propel_damping"], g["brake_damping"])
         damping[:, 4] = s * g["lateral_damping"]

@@ -69,6 +69,8 @@ CURRICULUM_KEYS = {
                                 "still helped for a time drawn in [0, this] first: 0 = no help at all)"),
     "balance_stiffness": (float, 2000.0, _in(0.0, 1e5), "N m/rad in [0, 1e5] (pelvis roll and pitch)"),
     "balance_damping": (float, 200.0, _in(0.0, 1e4), "N m s/rad in [0, 1e4]"),
+    "pitch_share": (float, 1.0, _in(0.0, 1.0), "a float in [0, 1] (the balancing gains about pitch, as a share "
+                    "of those about roll; 0: the policy keeps its own sagittal balance)"),
     "heading_stiffness": (float, 200.0, _in(0.0, 1e5), "N m/rad in [0, 1e5] (pelvis yaw toward +x; 0 = off)"),
     "heading_damping": (float, 20.0, _in(0.0, 1e4), "N m s/rad in [0, 1e4]"),
     "lateral_stiffness": (float, 400.0, _in(0.0, 1e5), "N/m in [0, 1e5] (toward the path y = 0)"),

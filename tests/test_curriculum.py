@@ -296,3 +296,17 @@ def test_the_env_gives_an_unhelped_episode_no_servo():
     assert np.all(helped > 0.0) and np.all(scale == 1.0)
     alone, scale = wrench(1.0)
     assert np.all(alone == 0.0) and np.all(scale == 0.0)
+
+
+def test_pitch_share_scales_the_balancing_gains_about_pitch_only():
+    from edubiped.envs import BipedVecEnv
+
+    gains = {}
+    for share in (1.0, 0.25, 0.0):
+        env = BipedVecEnv(1, skill="walk", curriculum=Curriculum({"enabled": True, "pitch_share": share}))
+        env.reset(seed=0)
+        env.step(np.zeros((1, env.single_action_space.shape[0])))
+        gains[share] = env.scene.servo_stiffness[0, :2].copy(), env.scene.servo_damping[0, :2].copy()
+    for share, (stiffness, damping) in gains.items():
+        assert stiffness[0] == gains[1.0][0][0] and damping[0] == gains[1.0][1][0]  # roll: unchanged
+        assert np.isclose(stiffness[1], share * gains[1.0][0][1]) and np.isclose(damping[1], share * gains[1.0][1][1])
