@@ -110,7 +110,10 @@ def register(main, bench):
         progress.close(_train_summary(run_dir, trainer, progress))
 
     @main.command()
-    @click.argument("run")
+    @click.argument("run", required=False)
+    @click.option("--pretrained", is_flag=True,
+                  help="The shipped policies against issue 14's acceptance figures (one episode per seed; "
+                       "--episodes seeds, --seconds each, default 20), instead of a RUN.")
     @click.option("--episodes", default=10, show_default=True, type=click.IntRange(min=1))
     @click.option("--seed", default=1, show_default=True, type=int, help="Env seed for evaluation.")
     @click.option("--checkpoint", default="latest", show_default=True, help="latest, best or a .pt path.")
@@ -121,12 +124,20 @@ def register(main, bench):
     @click.option("--switching", is_flag=True,
                   help="A multi-skill run under the heuristic input, a switch every 2-4 s (docs/multiskill.md); "
                        "a multi-skill run is always evaluated so.")
-    @click.option("--seconds", default=60.0, show_default=True, type=click.FloatRange(min=0.1),
-                  help="With --switching: simulated seconds per episode.")
-    def evaluate(run, episodes, seed, checkpoint, num_agents, stochastic, results_dir, as_json, switching, seconds):
-        """Evaluate a trained run: forward speed, distance, falls, episode length, reward terms."""
+    @click.option("--seconds", default=None, type=click.FloatRange(min=0.1),
+                  help="Simulated seconds per episode: with --switching (default 60) or --pretrained (default 20).")
+    def evaluate(run, pretrained, episodes, seed, checkpoint, num_agents, stochastic, results_dir, as_json,
+                 switching, seconds):
+        """Evaluate a trained run: forward speed, distance, falls, episode length, reward terms, gait."""
         from edubiped.progress import Progress, format_seconds
         from edubiped.rl.training import evaluate_run
+
+        if pretrained:
+            _evaluate_pretrained(episodes, 20.0 if seconds is None else seconds, as_json)
+            return
+        if run is None:
+            raise click.UsageError("give a RUN (a run folder or id) or --pretrained")
+        seconds = 60.0 if seconds is None else seconds
 
         run_dir = find_run_dir(run, results_dir)
         # On a terminal a bar on stderr; otherwise a status line every 30 s (none with --json: stdout
@@ -165,6 +176,28 @@ def register(main, bench):
                         click.echo(f"  {'gait: ' + name:<24} {_format_value(figure)}")
             else:
                 click.echo(f"{key:<26} {_format_value(value)}")
+
+    def _evaluate_pretrained(seeds, seconds, as_json):
+        from edubiped.pretrained import acceptance
+
+        with one_line_errors():
+            report = acceptance(seeds=seeds, seconds=seconds)
+        if as_json:
+            click.echo(json.dumps(report))
+            return
+        click.echo(f"the shipped policies, unassisted, deterministic, {seeds} seeds x {seconds:g} s")
+        for skill, row in report.items():
+            if not row["shipped"]:
+                click.echo(f"{skill}: not shipped: FAIL")
+                continue
+            click.echo(f"{skill}: {row['survived']}/{row['episodes']} without a fall, forward speed "
+                       f"{row['mean_forward_speed']:.2f} m/s, mean |velocity| {row['mean_abs_velocity']:.2f} m/s, "
+                       f"largest drift {row['max_drift']:.2f} m: {'PASS' if row['passed'] else 'FAIL'}")
+            for check, ok in row["checks"].items():
+                click.echo(f"  {'pass' if ok else 'FAIL'}  {check}")
+            for name, figure in (row.get("gait") or {}).items():
+                if name != "mean_abs_torque":
+                    click.echo(f"  {'gait: ' + name:<28} {_format_value(figure)}")
 
     @main.command("export-policy")
     @click.argument("run")
