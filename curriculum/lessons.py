@@ -67,6 +67,10 @@ CURRICULUM_KEYS = {
                          "without help, drawn per episode; 0 = the paper's: every episode helped)"),
     "unassisted_help_seconds": (float, 0.0, _in(0.0, 3600.0), "seconds in [0, 3600] (an unassisted episode is "
                                 "still helped for a time drawn in [0, this] first: 0 = no help at all)"),
+    "transition_seconds": (float, 0.0, _in(0.0, 60.0), "seconds in [0, 60] (after a skill switch, extra help "
+                           "for this long: 0 = none)"),
+    "transition_boost": (float, 2.0, _in(1.0, 100.0), "a float in [1, 100] (the help in a transition, as a "
+                         "multiple of the lesson's scale, at most 1: withdrawn with the lessons)"),
     "balance_stiffness": (float, 2000.0, _in(0.0, 1e5), "N m/rad in [0, 1e5] (pelvis roll and pitch)"),
     "balance_damping": (float, 200.0, _in(0.0, 1e4), "N m s/rad in [0, 1e4]"),
     "pitch_share": (float, 1.0, _in(0.0, 1.0), "a float in [0, 1] (the balancing gains about pitch, as a share "

@@ -300,3 +300,27 @@ def test_bad_input_is_one_line_naming_it_and_what_is_valid():
             tiny_config("multiskill.switch_probability=2")
         except error as caught:
             assert "\n" not in str(caught)
+
+
+def test_a_switch_gets_extra_help_for_its_transition_then_the_lessons():
+    import numpy as np
+
+    from curriculum import Curriculum
+    from edubiped.envs import BipedVecEnv
+
+    table = {"enabled": True, "lessons": [0.4, 0.0], "milestone_time": 3600.0, "transition_seconds": 0.3,
+             "transition_boost": 2.0}
+    env = BipedVecEnv(2, skills=("walk", "stand"), curriculum=Curriculum(table))
+    env.reset(seed=0)
+    zeros = np.zeros((2, env.single_action_space.shape[0]))
+    env.step(zeros)
+    assert np.allclose(env.assist_scales(), 0.4)  # no switch: the lesson's help
+    env.set_skill([1], "stand" if env.active_skills()[1] == "walk" else "walk")
+    seen = []
+    for _ in range(round(0.6 / env.control_dt)):
+        info = env.step(zeros)[-1]
+        seen.append(info["assist_scale"].copy())
+    seen = np.array(seen)
+    window = round(0.3 / env.control_dt)
+    assert np.allclose(seen[:, 0], 0.4)  # the agent that kept its skill
+    assert np.allclose(seen[: window - 1, 1], 0.8) and np.allclose(seen[window + 1:, 1], 0.4)  # boosted, then not

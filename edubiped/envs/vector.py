@@ -31,6 +31,9 @@ from edubiped.envs.skills import PER_SKILL_ENV_KEYS, check_skill
 from physics.compile import entry_point
 
 
+NO_SWITCH = -(2 ** 40)  # ``_switch_step`` of an agent that has not switched skill in its episode
+
+
 class BipedVecEnv:
     """N biped agents in one scene, stepped by one physics call (see the module docstring).
 
@@ -90,6 +93,7 @@ class BipedVecEnv:
         n = self.num_envs
         self._history = np.zeros((n, self._rules.window + 1, 2))  # pelvis x, y at the last decisions
         self._steps = np.zeros(n, np.int64)
+        self._switch_step = np.full(n, NO_SWITCH)  # the decision of the episode at which the skill last switched
         self._return = np.zeros(n)
         self._target = np.zeros(n)
         self._last_touchdown = np.full(n, -1)
@@ -202,7 +206,7 @@ class BipedVecEnv:
 
     _STATE_ARRAYS = ("_history", "_steps", "_return", "_target", "_last_touchdown", "_feet_before",
                      "_push_left", "_next_push", "_obs", "_pose", "_start_x", "agent_skill", "_skill_shares",
-                     "_last_x")
+                     "_last_x", "_switch_step")
 
     def get_state(self):
         """Everything needed to continue bit for bit: the physics scene, the episode bookkeeping
@@ -254,6 +258,7 @@ class BipedVecEnv:
                        self._push_left, self._target, self._obs, self._pose)
         self._start_x[agents] = self._last_x[agents] = scene.q[agents, 0]
         self._skill_shares[agents] = 0.0
+        self._switch_step[agents] = NO_SWITCH
 
     def reset(self, seed=None, options=None):
         """Reset every agent: ``(obs (N, D) float32, info)``. ``seed`` seeds agent i with seed + i."""
@@ -365,6 +370,11 @@ class BipedVecEnv:
             if name in self.curricula:
                 mine = self.agent_skill == s
                 scales[mine] = self.curricula[name].scales(time)[mine]
+                # A transition: for transition_seconds after a switch to this skill, transition_boost
+                # times the lesson's help (at most 1), so it goes when the lessons take the help away.
+                table = self.curricula[name].curriculum.table
+                moving = mine & ((self._steps - self._switch_step) * self.control_dt < table["transition_seconds"])
+                scales[moving] = np.minimum(1.0, table["transition_boost"] * scales[moving])
         return scales
 
     #: What a BalanceAssistant sets in the scene (its body servo's settings).
@@ -450,6 +460,9 @@ class BipedVecEnv:
         if skill not in self.skills:
             raise ValueError(f"skill {skill!r} is not one of this env's skills; valid: {', '.join(self.skills)}")
         agents = slice(None) if agents is None else agents
+        switching = np.zeros(self.num_envs, bool)
+        switching[agents] = self.agent_skill[agents] != self.skills.index(skill)
+        self._switch_step[switching] = self._steps[switching]  # a transition starts (its extra help)
         self.agent_skill[agents] = self.skills.index(skill)
         if target_velocity is None:
             target = self._skill_configs[skill]["target_velocity"]
