@@ -40,7 +40,8 @@ EXPERIMENTS = {
                    "eval_seconds": 60.0, "run": "edubiped.rl.multiskill_experiment.run_multiskill_experiment"},
 }
 EVAL_COLUMNS = ("env_steps", "episodes", "survived", "falls", "mean_time_alive", "mean_forward_speed",
-                "target_velocity", "mean_abs_drift", "wall_seconds")
+                "target_velocity", "mean_abs_drift", "wall_seconds",
+                "pelvis_height_ratio", "flight_fraction", "strides_per_second")  # the gait (edubiped.biped.gait)
 SPEED_TOLERANCE = 0.2  # "walks": survives, and the mean forward speed is within 20% of the target
 
 
@@ -48,7 +49,10 @@ def evaluate_unassisted(run_dir, episodes=5, seconds=20.0, seed=10_000):
     """One episode per agent, ``episodes`` agents, of at most ``seconds`` s, without any assistance,
     deterministic actions from ``checkpoints/latest.pt``. Returns a dict: survived (episodes that
     reached the limit without a fall), falls, mean time alive (s), mean forward speed (distance
-    along +x over time alive, m/s) and mean |y| at the end (sideways drift off the path, m)."""
+    along +x over time alive, m/s), mean |y| at the end (sideways drift off the path, m) and three
+    gait figures of ``edubiped.biped.gait`` (pelvis height ratio, flight fraction, touchdowns per
+    second per foot, NaN when every episode fell within its first second)."""
+    from edubiped.biped.gait import GaitRecorder
     from edubiped.envs import BipedVecEnv
 
     config = load_run_config(run_dir)
@@ -62,15 +66,20 @@ def evaluate_unassisted(run_dir, episodes=5, seconds=20.0, seed=10_000):
     end = start.copy()
     running = np.ones(episodes, bool)
     time_alive, fell = np.zeros(episodes), np.zeros(episodes, bool)
+    gait = GaitRecorder(env)
     while running.any():
         obs, _, terminated, truncated, info = env.step(policy.act(obs, deterministic=True))
         ended = running & (terminated | truncated)  # info is that of the ending step (SAME_STEP autoreset)
+        gait.record(env, info, ended)
         time_alive[ended] = info["time"][ended]
         fell[ended] = info["fell"][ended]
         end[ended] = info["pelvis_position"][ended]
         running &= ~ended
     env.close()
+    figures = gait.figures()
     return {"episodes": episodes, "survived": int(np.sum(~fell & (time_alive >= seconds - 1e-6))),
+            "pelvis_height_ratio": figures["pelvis_height_ratio"], "flight_fraction": figures["flight_fraction"],
+            "strides_per_second": 0.5 * (figures["strides_per_second_left"] + figures["strides_per_second_right"]),
             "falls": int(fell.sum()), "mean_time_alive": float(time_alive.mean()),
             "mean_forward_speed": float(np.mean((end[:, 0] - start[:, 0]) / np.maximum(time_alive, 1e-9))),
             "target_velocity": float(np.mean(info["target_velocity"])),
@@ -95,8 +104,11 @@ def _read_rows(path):
 
 
 def _write_rows(path, rows, columns):
-    lines = [",".join(columns)] + [",".join(f"{row[c]:.6g}" if isinstance(row[c], float) else str(row[c])
-                                            for c in columns) for row in rows]
+    def cell(row, column):  # a column an older file lacks is NaN
+        value = row.get(column, math.nan)
+        return f"{value:.6g}" if isinstance(value, float) else str(value)
+
+    lines = [",".join(columns)] + [",".join(cell(row, c) for c in columns) for row in rows]
     atomic_write_text(path, "\n".join(lines) + "\n")
 
 
@@ -280,13 +292,13 @@ def summary_table(rows, eval_episodes, survive_fraction):
 def evaluations_table(root, spec, seeds):
     """Every unassisted evaluation of every arm and seed, as a Markdown table."""
     lines = ["Every evaluation:", "", "| arm | seed | env steps | survived | time alive (s) | forward speed (m/s) "
-             "| drift (m) |", "|---|---|---|---|---|---|---|"]
+             "| drift (m) | touchdowns/s per foot |", "|---|---|---|---|---|---|---|---|"]
     for arm in spec["arms"]:
         for seed in range(seeds):
             for row in _read_rows(root / arm / f"seed_{seed}" / "eval.csv"):
                 lines.append(f"| {arm} | {seed} | {row['env_steps'] / 1e6:.2f}M | {row['survived']:.0f}/"
                              f"{row['episodes']:.0f} | {row['mean_time_alive']:.1f} | {row['mean_forward_speed']:.2f} "
-                             f"| {row['mean_abs_drift']:.2f} |")
+                             f"| {row['mean_abs_drift']:.2f} | {row.get('strides_per_second', math.nan):.1f} |")
     return "\n".join(lines) + "\n"
 
 
