@@ -13,10 +13,10 @@ def random_inertia(rng, scale=0.1):
     return scale * (A @ A.T + 0.5 * np.eye(3))
 
 
-def random_tree(rng, n_bodies=4):
+def random_tree(rng, n_bodies=4, gravity=(0.0, 0.0, -9.81)):
     """A floating base and ``n_bodies`` bodies of 1-3 random unit axes each, random parents,
     masses, centres of mass and joint offsets: every branch of the algorithms is exercised."""
-    builder = ModelBuilder()
+    builder = ModelBuilder(gravity=gravity)
     builder.add_root("root", mass=rng.uniform(1, 5), inertia=random_inertia(rng), com=rng.normal(size=3) * 0.05)
     names = ["root"]
     for i in range(n_bodies):
