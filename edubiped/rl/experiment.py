@@ -269,10 +269,14 @@ def summarise(root, spec, seeds, eval_episodes, survive_fraction):
     return rows
 
 
+def plus_minus(row, key, digits):
+    """``row[key_mean] ± row[key_spread]`` with ``digits`` decimals (a summary row's mean and spread)."""
+    return f"{row[key + '_mean']:.{digits}f} ± {row[key + '_spread']:.{digits}f}"
+
+
 def summary_table(rows, eval_episodes, survive_fraction):
     """The summary as a Markdown table (mean ± spread over seeds; spread = max - min)."""
-    def pm(row, key, digits):
-        return f"{row[key + '_mean']:.{digits}f} ± {row[key + '_spread']:.{digits}f}"
+    pm = plus_minus
 
     lines = [f"Unassisted evaluation, {eval_episodes} deterministic episodes per seed; \"walks\" = at least "
              f"{survive_fraction:.0%} of them reach the time limit without a fall, at a mean forward speed within "
@@ -321,20 +325,31 @@ def lesson_changes(root, spec, seeds):
 
 
 def _plot_curves(path, curves):
+    plot_arm_curves(path, curves, (("mean_time_alive", "unassisted time alive (s)"),
+                                   ("mean_forward_speed", "unassisted forward speed (m/s)")))
+
+
+def plot_arm_curves(path, curves, panels):
+    """One panel per (eval.csv column, label): each arm's mean over seeds against env steps, its
+    range shaded (NaN entries, an evaluation that could not measure one, left out)."""
+    import warnings
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4))
     for arm, per_seed in curves.items():
-        for ax, key, label in ((axes[0], "mean_time_alive", "unassisted time alive (s)"),
-                               (axes[1], "mean_forward_speed", "unassisted forward speed (m/s)")):
-            n = min(len(evals) for evals in per_seed)
-            xs = np.array([row["env_steps"] for row in per_seed[0][:n]])
+        n = min(len(evals) for evals in per_seed)
+        xs = np.array([row["env_steps"] for row in per_seed[0][:n]])
+        for ax, (key, label) in zip(axes, panels):
             ys = np.array([[row[key] for row in evals[:n]] for evals in per_seed])
-            line, = ax.plot(xs, ys.mean(axis=0), lw=2, label=f"{arm} ({len(per_seed)} seeds)")
-            ax.fill_between(xs, ys.min(axis=0), ys.max(axis=0), color=line.get_color(), alpha=0.2)
+            with warnings.catch_warnings():  # a column that is NaN for every seed at some point
+                warnings.simplefilter("ignore", RuntimeWarning)
+                mean, low, high = np.nanmean(ys, axis=0), np.nanmin(ys, axis=0), np.nanmax(ys, axis=0)
+            line, = ax.plot(xs, mean, lw=2, label=f"{arm} ({len(per_seed)} seeds)")
+            ax.fill_between(xs, low, high, color=line.get_color(), alpha=0.2)
             ax.set_xlabel("env steps")
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)

@@ -17,14 +17,13 @@ row of its ``eval.csv``; running the command again resumes. ``summary.md``, ``su
 settle after a switch (speed within 0.1 m/s of the new target).
 """
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
 
 from edubiped import config as config_module
-from edubiped.files import atomic_write, atomic_write_text
-from edubiped.rl.experiment import _read_rows, _write_rows
+from edubiped.files import atomic_write_text
+from edubiped.rl.experiment import _read_rows, _write_rows, plot_arm_curves, plus_minus
 from edubiped.rl.metrics import read_metrics
 from edubiped.rl.multiskill import evaluate_switching, train_multiskill_run
 from edubiped.rl.runlock import RunLock
@@ -127,8 +126,7 @@ def summarise(root, spec, seeds, eval_episodes, eval_seconds):
 
 
 def summary_table(rows, eval_episodes, eval_seconds):
-    def pm(row, key, digits):
-        return f"{row[key + '_mean']:.{digits}f} ± {row[key + '_spread']:.{digits}f}"
+    pm = plus_minus
 
     lines = [f"Unassisted, deterministic, under heuristic switching (a switch every 2-4 s), {eval_episodes} "
              f"agents x {eval_seconds:g} s per seed. Mean ± spread (max - min) over seeds of the last evaluation.",
@@ -143,28 +141,6 @@ def summary_table(rows, eval_episodes, eval_seconds):
 
 
 def _plot(path, curves):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
-    panels = (("falls_per_100_switches", "falls per 100 switches"), ("walk/speed_error", "walk speed error (m/s)"),
-              ("settle_seconds", "time to settle after a switch (s)"))
-    for arm, per_seed in curves.items():
-        n = min(len(evals) for evals in per_seed)
-        xs = np.array([row["env_steps"] for row in per_seed[0][:n]])
-        for ax, (key, label) in zip(axes, panels):
-            ys = np.array([[row[key] for row in evals[:n]] for evals in per_seed])
-            with warnings.catch_warnings():  # an evaluation without a switch or a settle has NaN there
-                warnings.simplefilter("ignore", RuntimeWarning)
-                mean, low, high = np.nanmean(ys, axis=0), np.nanmin(ys, axis=0), np.nanmax(ys, axis=0)
-            line, = ax.plot(xs, mean, lw=2, label=f"{arm} ({len(per_seed)} seeds)")
-            ax.fill_between(xs, low, high, color=line.get_color(), alpha=0.2)
-            ax.set_xlabel("env steps")
-            ax.set_ylabel(label)
-            ax.grid(alpha=0.3)
-    axes[0].legend()
-    fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
-    plt.close(fig)
+    plot_arm_curves(path, curves, (("falls_per_100_switches", "falls per 100 switches"),
+                                   ("walk/speed_error", "walk speed error (m/s)"),
+                                   ("settle_seconds", "time to settle after a switch (s)")))
