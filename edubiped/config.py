@@ -89,6 +89,8 @@ PPO_KEYS = {
     "obs_clip": (float, 10.0, _positive, "a float > 0"),
     "normalize_advantage": (bool, True, None, "true or false"),
     "normalize_reward": (bool, True, None, "true or false (scale rewards by the std of the return)"),
+    "symmetry_weight": (float, 0.0, _non_negative,
+                        "a float ≥ 0 (weight w of Yu et al. 2018's mirror-symmetry loss; 0 = off; the biped only)"),
 }
 
 RUN_KEYS = {
