@@ -47,7 +47,7 @@ from edubiped.files import RESUME_HINT, atomic_write_text
 from edubiped.rl.checkpoints import CheckpointError, atomic_torch_save, find_checkpoint
 from edubiped.rl.metrics import MetricsLog
 from edubiped.rl.ppo import (ActorCritic, RunningObsNormalizer, TrainedPolicy, batched_values, compute_gae,
-                             explained_variance, numpy_to_tensors, ppo_update, tensors_to_numpy)
+                             explained_variance, numpy_to_tensors, ppo_update, symmetry_maps, tensors_to_numpy)
 
 FORMAT = "edubiped-multiskill-v1"
 SHARED = "shared"  # the baseline's one policy
@@ -210,6 +210,9 @@ class MultiSkillTrainer:
         self.policies = [SkillPolicy(name, self.obs_dim, self.act_dim, skill_ppo(config, name), device)
                          for name in self.names]
         self.owner_of_skill = policy_of_skill(self.table)
+        # Yu et al. 2018's mirror-symmetry loss for the policies whose symmetry_weight > 0 (one set of maps)
+        self.symmetry = symmetry_maps(self.obs_dim, self.act_dim) if any(
+            policy.ppo.get("symmetry_weight", 0.0) > 0.0 for policy in self.policies) else None
         self.controller = make_controller(env, self.table, seed)
         env.reset(seed=seed)
         self.allowed = skills_at(self.table, 0)
@@ -373,10 +376,15 @@ class MultiSkillTrainer:
                  "advantages": advantages[mask].to(device), "returns": returns[mask].to(device),
                  "values": values[mask].to(device)}
         ppo = policy.ppo
+        symmetry, weight = {}, ppo.get("symmetry_weight", 0.0)
+        if weight > 0.0:  # mirror the raw observations, then this policy's (frozen) normaliser
+            mirrored = self.symmetry.mirror_observations(grid["obs"][mask])
+            batch["mirrored_obs"] = policy.normalizer.normalize(mirrored).to(device)
+            symmetry = {"symmetry_weight": weight, "action_mirror": self.symmetry.action(device)}
         policy.model.train()
         stats = ppo_update(policy.model, policy.optimizer, batch, ppo["num_epoch"], min(ppo["batch_size"], count),
                            ppo["epsilon"], ppo["beta"], ppo["value_loss_coef"], ppo["max_grad_norm"],
-                           ppo["clip_value_loss"], ppo["normalize_advantage"], self.generator)
+                           ppo["clip_value_loss"], ppo["normalize_advantage"], self.generator, **symmetry)
         policy.model.eval()
         policy.normalizer.update(grid["obs"][mask])
         policy.env_steps += count
@@ -387,7 +395,8 @@ class MultiSkillTrainer:
                 prefix + "approx_kl": stats.get("approx_kl", float("nan")),
                 prefix + "explained_variance": explained_variance(values[mask], returns[mask]),
                 prefix + "action_std": float(policy.model.log_std.detach().exp().mean()),
-                prefix + "nan_stopped": stats["nan_stopped"]}
+                prefix + "nan_stopped": stats["nan_stopped"],
+                **({prefix + "symmetry_loss": stats.get("symmetry_loss", float("nan"))} if weight > 0.0 else {})}
 
     # -- checkpoints: every policy, the env, the controller and the counters ---------------------
     def state_dict(self):

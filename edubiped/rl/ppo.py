@@ -7,7 +7,8 @@ The algorithm (Schulman et al. 2017, "Proximal Policy Optimization Algorithms"):
 2. estimate advantages with GAE (Schulman et al. 2016, "High-Dimensional Continuous Control Using
    Generalized Advantage Estimation");
 3. for ``num_epoch`` passes over the buffer in random minibatches, maximise the clipped surrogate
-   objective plus an entropy bonus and minimise the value error;
+   objective plus an entropy bonus and minimise the value error (with ``symmetry_weight`` > 0, plus
+   Yu et al. 2018's mirror-symmetry loss: ``symmetry_loss``);
 4. repeat until ``max_steps`` environment steps.
 
 Sections below, in order: observation normaliser → networks → GAE → losses → update → rollout →
@@ -216,6 +217,25 @@ def ppo_losses(model, obs, actions, old_log_probs, advantages, returns, old_valu
             "approx_kl": approx_kl, "clip_fraction": clip_fraction}
 
 
+def symmetry_loss(model, obs, mirrored_obs, action_perm, action_sign):
+    """The mirror-symmetry loss of Yu, Turk and Liu 2018 ("Learning Symmetric and Low-Energy
+    Locomotion", ACM TOG 37(4)), without its weight w:
+
+        L_sym = E_s ‖μ(s) − Ψa(μ(Ψo(s)))‖²
+
+    μ the policy mean (``model.actor_mean``), Ψo the observation's mirror map and Ψa the action's,
+    Ψa(x) = ``action_sign * x[..., action_perm]`` (``edubiped.rl.symmetry``). The squared norm sums over
+    the action dimensions, the expectation is the mean over the minibatch. ``obs`` are the normalised
+    observations the policy reads; ``mirrored_obs`` the normaliser's view of the mirrored *raw*
+    observations, normalise(Ψo(raw s)): the normaliser's running mean is not mirror-symmetric, so
+    mirroring a normalised observation would be wrong. The gradient flows through both μ(s) and
+    μ(Ψo(s)), as in Yu et al.
+    """
+    mean = model.actor_mean(obs)
+    mirrored_mean = action_sign * model.actor_mean(mirrored_obs)[..., action_perm]
+    return ((mean - mirrored_mean) ** 2).sum(-1).mean()
+
+
 # ================================================================================================
 # Update
 # ================================================================================================
@@ -223,8 +243,10 @@ def ppo_losses(model, obs, actions, old_log_probs, advantages, returns, old_valu
 
 def ppo_update(model, optimizer, batch, num_epoch=3, batch_size=2048, clip_epsilon=0.2, beta=5e-3,
                value_loss_coef=0.5, max_grad_norm=0.5, clip_value_loss=True, normalize_advantage=True,
-               generator=None):
-    """``num_epoch`` passes of minibatch gradient descent on ``L = L_clip + c_V L_V − β H``.
+               generator=None, symmetry_weight=0.0, action_mirror=None):
+    """``num_epoch`` passes of minibatch gradient descent on ``L = L_clip + c_V L_V − β H``
+    (``+ w L_sym`` with ``symmetry_weight`` w > 0: ``symmetry_loss``; then ``batch`` also holds
+    ``mirrored_obs`` and ``action_mirror`` is Ψa's (perm, sign). With w = 0 nothing of it runs).
 
     ``batch``: dict of flat tensors (``obs``, ``actions``, ``log_probs``, ``advantages``, ``returns``,
     ``values``), all on the model's device. Each epoch draws a fresh permutation of the whole buffer
@@ -247,6 +269,10 @@ def ppo_update(model, optimizer, batch, num_epoch=3, batch_size=2048, clip_epsil
                                batch["returns"][index], batch["values"][index],
                                clip_epsilon, clip_value_loss, normalize_advantage)
             loss = terms["policy_loss"] + value_loss_coef * terms["value_loss"] - beta * terms["entropy"]
+            if symmetry_weight > 0.0:
+                terms["symmetry_loss"] = symmetry_loss(model, batch["obs"][index], batch["mirrored_obs"][index],
+                                                       *action_mirror)
+                loss = loss + symmetry_weight * terms["symmetry_loss"]
             if not torch.isfinite(loss):
                 nan_stopped = True
                 break
@@ -268,6 +294,18 @@ def ppo_update(model, optimizer, batch, num_epoch=3, batch_size=2048, clip_epsil
     stats = {key: value / max(count, 1) for key, value in totals.items()}
     stats["nan_stopped"] = float(nan_stopped)
     return stats
+
+
+def symmetry_maps(obs_dim, act_dim):
+    """The biped's mirror maps (``edubiped.rl.symmetry.SymmetryMaps``) for an env of these sizes, or a
+    ConfigError in one line if the env is not the biped (the toy env has no mirror image)."""
+    from edubiped.config import ConfigError
+    from edubiped.rl.symmetry import SymmetryMaps
+
+    try:
+        return SymmetryMaps.for_sizes(obs_dim, act_dim)
+    except ValueError as error:
+        raise ConfigError(str(error)) from None
 
 
 def explained_variance(predictions, targets):
@@ -428,6 +466,9 @@ class PPOTrainer:
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=ppo["learning_rate"], eps=ppo["adam_eps"])
         self.normalizer = RunningObsNormalizer(self.obs_dim, ppo["obs_clip"], ppo["normalize"])
         self.return_stats = RunningObsNormalizer(1, clip=10.0, enabled=ppo["normalize_reward"])
+        # The mirror-symmetry loss (Yu et al. 2018) needs the biped's mirror maps; off by default.
+        self.symmetry_weight = float(ppo.get("symmetry_weight", 0.0))
+        self.symmetry = symmetry_maps(self.obs_dim, self.act_dim) if self.symmetry_weight > 0.0 else None
         obs, _ = env.reset(seed=seed)
         self.state = RolloutState(np.asarray(obs, dtype=np.float32), self.num_envs)
         self.env_steps = 0
@@ -475,10 +516,14 @@ class PPOTrainer:
         batch = {"obs": to(rollout["obs"]), "actions": to(rollout["actions"]),
                  "log_probs": to(rollout["log_probs"]), "advantages": to(advantages),
                  "returns": to(returns), "values": to(rollout["values"])}
+        symmetry = {}
+        if self.symmetry is not None:  # mirror the raw observations, then the same (frozen) normaliser
+            batch["mirrored_obs"] = to(self.normalizer.normalize(self.symmetry.mirror_observations(rollout["raw_obs"])))
+            symmetry = {"symmetry_weight": self.symmetry_weight, "action_mirror": self.symmetry.action(self.device)}
         self.model.train()
         stats = ppo_update(self.model, self.optimizer, batch, ppo["num_epoch"], ppo["batch_size"],
                            ppo["epsilon"], ppo["beta"], ppo["value_loss_coef"], ppo["max_grad_norm"],
-                           ppo["clip_value_loss"], ppo["normalize_advantage"], self.generator)
+                           ppo["clip_value_loss"], ppo["normalize_advantage"], self.generator, **symmetry)
         if self.rollout_model is not self.model:
             self.rollout_model.load_state_dict({k: v.cpu() for k, v in self.model.state_dict().items()})
         self.normalizer.update(rollout["raw_obs"])  # for the next rollout (stats frozen until now)
@@ -510,6 +555,8 @@ class PPOTrainer:
             "update_seconds": update_seconds,
             "steps_per_second": self.steps_per_update / (rollout_seconds + update_seconds),
         }
+        if self.symmetry is not None:  # a column only in runs that use the term
+            row["symmetry_loss"] = stats.get("symmetry_loss", float("nan"))
         for name, value in rollout["reward_terms"].items():
             row[f"reward/{name}"] = value
         return row
