@@ -155,7 +155,8 @@ def observation_mirror(model=None):
         else:  # pragma: no cover - PART_RULES names only the kinds above
             raise ValueError(f"unknown mirror kind {kind!r}")
         if len(part_perm) != part_size:
-            raise ValueError(f"observation part {name!r}: its mirror rule gives {len(part_perm)} values, not {part_size}")
+            raise ValueError(f"observation part {name!r}: its mirror rule gives {len(part_perm)} values, "
+                             f"not {part_size}")
         perm[start:start + part_size] = start + np.asarray(part_perm)
         sign[start:start + part_size] = part_sign
     return perm, sign
