@@ -120,6 +120,8 @@ ENV_KEYS = {
     "termination_angle": (float, 60.0, _in(0.0, 180.0), "degrees in [0, 180] (torso tilt)"),
     "terminate_on_contact": (bool, True, None, "true or false"),
     "height_threshold": (float, 0.8, _in(0.0, 2.0, low_open=True), "metres in (0, 2]"),
+    "swing_seconds": (float, 0.4, _in(0.0, 5.0, low_open=True),
+                      "seconds in (0, 5] (the air time a step should last: the air_time reward term)"),
     "velocity_window": (int, 10, _in(1, 10_000), "an int in [1, 10000] (physics steps)"),
     "reset_noise": (float, 0.02, _in(0.0, 0.5), "rad and rad/s in [0, 0.5]"),
     "push_force": (float, 0.0, _in(0.0, 5000.0), "newtons in [0, 5000] (0 = no random pushes)"),
@@ -278,7 +280,7 @@ def load_config(name_or_path, overrides=()):
     return validate(apply_overrides(raw, overrides))
 
 
-# -- a tiny TOML writer (enough for our flat tables of scalars) ------------------------------------
+# -- a tiny TOML writer (enough for our tables of scalars, lists and inline tables) ------------------------------------
 def _toml_value(value):
     if isinstance(value, bool):
         return "true" if value else "false"
@@ -295,6 +297,8 @@ def _toml_value(value):
         return f'"{escaped}"'
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):  # an inline table, such as [env] reward = {velocity = 1.0, ...}
+        return "{" + ", ".join(f"{_toml_value(str(k))} = {_toml_value(v)}" for k, v in value.items()) + "}"
     raise ConfigError(f"cannot write {value!r} ({type(value).__name__}) to TOML")
 
 

@@ -255,16 +255,12 @@ def check_milestones(student, curriculum_table, agents=4, episodes=300):
 
 
 def random_reward_state(n=256, seed=5):
-    from edubiped.envs.rewards import RewardState
+    from edubiped.envs.rewards import standing_state
 
     rng = np.random.default_rng(seed)
-    return RewardState(average_velocity=rng.normal(size=(n, 2)), target_velocity=np.ones(n),
-                       pelvis_up=np.ones(n), torso_up=np.ones(n), pelvis_forward=np.ones(n),
-                       pelvis_height=rng.uniform(0.0, 1.2, n), pelvis_lateral=np.zeros(n),
-                       feet_contact=np.zeros((n, 2), bool), touchdown_alternates=np.zeros(n, bool),
-                       hip_pitch_velocity=rng.normal(scale=4.0, size=(n, 2)), actions=np.zeros((n, 14)),
-                       time_alive=np.zeros(n), terminated=np.zeros(n, bool), height_threshold=0.8,
-                       episode_seconds=10.0)
+    return standing_state(n, average_velocity=rng.normal(size=(n, 2)), pelvis_height=rng.uniform(0.0, 1.2, n),
+                          feet_contact=np.zeros((n, 2), bool),
+                          hip_pitch_velocity=rng.normal(scale=4.0, size=(n, 2)), episode_seconds=10.0)
 
 
 def check_rewards(student):

@@ -77,14 +77,7 @@ def test_zero_action_stands_and_truncates_at_the_time_limit():
 
 
 def _state(n=2, **fields):
-    base = dict(average_velocity=np.zeros((n, 2)), target_velocity=np.ones(n), pelvis_up=np.ones(n),
-                torso_up=np.ones(n), pelvis_forward=np.ones(n), pelvis_height=np.full(n, 0.95),
-                pelvis_lateral=np.zeros(n), feet_contact=np.ones((n, 2), bool),
-                touchdown_alternates=np.zeros(n, bool), hip_pitch_velocity=np.zeros((n, 2)),
-                actions=np.zeros((n, 14)), time_alive=np.zeros(n), terminated=np.zeros(n, bool),
-                height_threshold=0.8, episode_seconds=30.0)
-    base.update(fields)
-    return rewards.RewardState(**base)
+    return rewards.standing_state(n, **fields)
 
 
 def _per_agent(term, state):
@@ -111,6 +104,30 @@ def test_reward_terms_on_hand_built_states():
     assert _per_agent(rewards.height, _state(pelvis_height=np.array([0.9, 0.4]))) == [0.0, -0.5]
     assert _per_agent(rewards.termination, _state(terminated=np.array([False, True]))) == [0.0, -1.0]
     assert _per_agent(rewards.joints_at_limit, _state(actions=np.stack([np.zeros(14), np.ones(14)])))[1] == -1.0
+    # a step as long as swing_seconds (0.4 s) earns, a shuffle costs, standing on one leg pays no more than 2 t_s
+    air = _per_agent(rewards.air_time, _state(3, touchdown_air_time=np.array([[0.6, 0.0], [0.0, 0.1], [3.0, 0.0]])))
+    assert air == pytest.approx([0.2, -0.3, 0.4])
+    assert _per_agent(rewards.air_time, _state()) == [0.0, 0.0]  # no touchdown, nothing
+    assert _per_agent(rewards.flight, _state(feet_contact=np.array([[False, False], [False, True]]))) == [-1.0, 0.0]
+
+
+def test_touchdowns_time_each_foot_in_the_air():
+    from edubiped.envs.kernels import _touchdowns
+
+    touchdowns = _touchdowns.py_func
+    feet_before, air, at_touchdown, last = np.array([True, True]), np.zeros(2), np.zeros(2), -1
+    dt = 0.03
+    left_up_for = 5  # decisions: the left foot swings 5 decisions, then lands
+    for step in range(left_up_for):
+        _, last = touchdowns(False, True, feet_before, last, air, at_touchdown, dt)
+        assert at_touchdown.tolist() == [0.0, 0.0]
+    assert air == pytest.approx([left_up_for * dt, 0.0])
+    alternates, last = touchdowns(True, True, feet_before, last, air, at_touchdown, dt)
+    assert at_touchdown == pytest.approx([left_up_for * dt, 0.0]) and last == 0 and not alternates
+    _, last = touchdowns(True, False, feet_before, last, air, at_touchdown, dt)
+    assert at_touchdown.tolist() == [0.0, 0.0] and air == pytest.approx([0.0, dt])
+    alternates, last = touchdowns(True, True, feet_before, last, air, at_touchdown, dt)
+    assert alternates and last == 1 and at_touchdown == pytest.approx([0.0, dt])
 
 
 def test_evaluate_terms_rows_follow_the_order_of_TERMS():

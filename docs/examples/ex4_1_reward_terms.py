@@ -20,13 +20,8 @@ table replaces the skill's weights: copy ``rewards.WALK``'s, with ``my_height = 
 ``height``) and ``edubiped train``; or compare now:
 
     import numpy as np
-    from edubiped.envs.rewards import RewardState, TERMS
-    s = RewardState(average_velocity=np.zeros((2, 2)), target_velocity=np.ones(2), pelvis_up=np.ones(2),
-                    torso_up=np.ones(2), pelvis_forward=np.ones(2), pelvis_height=np.array([0.9, 0.4]),
-                    pelvis_lateral=np.zeros(2), feet_contact=np.zeros((2, 2), bool),
-                    touchdown_alternates=np.zeros(2, bool), hip_pitch_velocity=np.array([[1.0, -1.0], [3.0, 4.0]]),
-                    actions=np.zeros((2, 14)), time_alive=np.zeros(2), terminated=np.zeros(2, bool),
-                    height_threshold=0.8, episode_seconds=10.0)
+    from edubiped.envs.rewards import TERMS, standing_state
+    s = standing_state(2, pelvis_height=np.array([0.9, 0.4]), hip_pitch_velocity=np.array([[1.0, -1.0], [3.0, 4.0]]))
     print(height(s, 1), TERMS["height"](s, 1), limb(s, 1), TERMS["limb"](s, 1))   # -0.5 twice, -0.5 twice
 
 Grade it:  edubiped grade 4.1

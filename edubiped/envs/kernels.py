@@ -39,6 +39,7 @@ DecisionRules = namedtuple("DecisionRules", [
     "terminate_on_contact",  # bool
     "episode_steps",  # decisions before truncation
     "height_threshold", "episode_seconds",  # m, s: read by the reward terms
+    "swing_seconds",  # s: the air time a step should last (the air_time term)
     # the skills' reward compositions (rewards.skill_weight_tables): the union of their terms
     # (positions in TERMS), and per skill the union rows of its terms, their weights, their count
     "term_positions", "skill_term_rows", "skill_term_weights", "skill_term_counts",
@@ -59,13 +60,14 @@ DecisionOutput = namedtuple("DecisionOutput", [
     "average_velocity",  # (N, 2) m/s
     "feet_contact",  # (N, 2) bool
     "touchdown_alternates",  # (N,) bool
+    "touchdown_air_time",  # (N, 2) s: per foot, how long it was in the air if it touched down now, else 0
     "hip_pitch_velocity",  # (N, 2) rad/s
 ])
 
 @njit(cache=True)
 def restart_kernel(tree_fields, agents, start_noise, q, v, body_contact, rules_fields, drive_target,
-                   external_force, history, steps, episode_return, last_touchdown, feet_before, push_left,
-                   target, obs, pose):
+                   external_force, history, steps, episode_return, last_touchdown, feet_before, foot_air_time,
+                   push_left, target, obs, pose):
     """Start the episodes of ``agents``, already reset in the scene to the ready stance at rest:
     add ``start_noise[k]`` (joint angles, rad, then rates, rad/s) to the actuated joints, PD targets
     at the middle of the action ranges, no push, the start position all through ``history``, no
@@ -87,6 +89,7 @@ def restart_kernel(tree_fields, agents, start_noise, q, v, body_contact, rules_f
         episode_return[k] = 0.0
         last_touchdown[k] = -1
         feet_before[k] = False
+        foot_air_time[k] = 0.0
         _observe_agent(tree, workspace, q[k], v[k], body_contact[k], rules, history[k], steps[k], target[k],
                        obs[k], pose[k])
 
@@ -121,11 +124,12 @@ def begin_decision_kernel(actions, rules_fields, clipped, drive_target, push_lef
 
 
 @njit(cache=True, inline="always")
-def _touchdowns(left, right, feet_before, last_touchdown):
+def _touchdowns(left, right, feet_before, last_touchdown, air_time, touchdown_air_time, dt):
     """A foot touches down when it is on the ground now and was not at the last decision. Returns
     (whether this touchdown alternates: a foot landed and the other was the last to land, which
     foot landed last: 0 left, 1 right, -1 none yet; both landing at once changes nothing) and
-    records the feet in ``feet_before`` (left, right)."""
+    records the feet in ``feet_before`` (left, right). ``air_time`` (s) counts each foot's time off
+    the ground in decisions of ``dt`` s; at a touchdown ``touchdown_air_time`` gets it (else 0)."""
     down_left = left and not feet_before[0]
     down_right = right and not feet_before[1]
     alternates = (down_left and last_touchdown == 1) or (down_right and last_touchdown == 0)
@@ -135,6 +139,10 @@ def _touchdowns(left, right, feet_before, last_touchdown):
         last_touchdown = 1
     feet_before[0] = left
     feet_before[1] = right
+    for side in range(2):
+        on_ground, landed = (left, down_left) if side == 0 else (right, down_right)
+        touchdown_air_time[side] = air_time[side] if landed else 0.0
+        air_time[side] = 0.0 if on_ground else air_time[side] + dt
     return alternates, last_touchdown
 
 
@@ -149,7 +157,7 @@ def _fell(pelvis_height, torso_up, non_foot_contact, rules, skill):
 
 @no_refcount_jit
 def _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace, blown_up_row, q, v, status,
-                   body_contact, history, steps, target, last_touchdown, feet_before, obs, pose, agent_skill):
+                   body_contact, history, steps, target, last_touchdown, feet_before, foot_air_time, obs, pose, agent_skill):
     """After the physics of a decision, for agents first..last-1: count the decision, record the
     pelvis position in ``history``, observe (``obs``, ``pose``), detect touchdowns, apply the
     termination rules and the time limit, and gather what the reward terms read (``out``, a
@@ -175,7 +183,9 @@ def _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace
             hip_pitch_velocity[k, side] = row[AT.joint_velocity + hip_pitch[side]]
         left, right = body_contact[k, left_foot], body_contact[k, right_foot]
         feet_contact[k, 0], feet_contact[k, 1] = left, right
-        touchdown_alternates[k], last_touchdown[k] = _touchdowns(left, right, feet_before[k], last_touchdown[k])
+        touchdown_alternates[k], last_touchdown[k] = _touchdowns(left, right, feet_before[k], last_touchdown[k],
+                                                                 foot_air_time[k], out.touchdown_air_time[k],
+                                                                 rules.control_dt)
         non_foot_contact = False
         for b in bodies:
             if b != left_foot and b != right_foot and body_contact[k, b]:
@@ -188,25 +198,25 @@ def _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace
 
 @njit(cache=True)
 def finish_agents_kernel(first, last, tree_fields, rules_fields, out_fields, q, v, status, body_contact,
-                         history, steps, target, last_touchdown, feet_before, obs, pose, agent_skill):
+                         history, steps, target, last_touchdown, feet_before, foot_air_time, obs, pose, agent_skill):
     """``_finish_agents`` for agents first..last-1 with a fresh workspace: it allocates nothing
     itself, so it runs without Numba's reference counting (``physics.compile``)."""
     workspace = _observation_workspace(Tree(*tree_fields), DecisionRules(*rules_fields).bodies.shape[0])
     _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace, np.empty(obs.shape[1], obs.dtype),
-                   q, v, status, body_contact, history, steps, target, last_touchdown, feet_before, obs, pose,
+                   q, v, status, body_contact, history, steps, target, last_touchdown, feet_before, foot_air_time, obs, pose,
                    agent_skill)
 
 
 @njit(cache=True, parallel=True)
 def finish_agents_parallel_kernel(n_chunks, tree_fields, rules_fields, out_fields, q, v, status, body_contact,
-                                  history, steps, target, last_touchdown, feet_before, obs, pose, agent_skill):
+                                  history, steps, target, last_touchdown, feet_before, foot_air_time, obs, pose, agent_skill):
     """``finish_agents_kernel`` for all agents, in ``n_chunks`` chunks spread over numba's threads.
     Compiled only when first used with several agents and threads, as the physics' parallel stepper."""
     n = q.shape[0]
     for chunk in prange(n_chunks):
         finish_agents_kernel(chunk * n // n_chunks, (chunk + 1) * n // n_chunks, tree_fields, rules_fields,
                              out_fields, q, v, status, body_contact, history, steps, target, last_touchdown,
-                             feet_before, obs, pose, agent_skill)
+                             feet_before, foot_air_time, obs, pose, agent_skill)
 
 
 @njit(cache=True)
@@ -220,6 +230,7 @@ def reward_kernel(rules_fields, out_fields, actions, target, pose, episode_retur
         torso_up=pose[:, POSE.torso_up], pelvis_forward=pose[:, POSE.pelvis_forward],
         pelvis_height=pose[:, POSE.pelvis_position + 2], pelvis_lateral=pose[:, POSE.pelvis_position + 1],
         feet_contact=out.feet_contact, touchdown_alternates=out.touchdown_alternates,
+        touchdown_air_time=out.touchdown_air_time, swing_seconds=rules.swing_seconds,
         hip_pitch_velocity=out.hip_pitch_velocity, actions=actions, time_alive=out.time,
         terminated=out.fell, height_threshold=rules.height_threshold, episode_seconds=rules.episode_seconds)
     reward, weighted = out.reward, out.weighted_terms

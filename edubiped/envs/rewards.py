@@ -39,12 +39,35 @@ class RewardState(NamedTuple):
     pelvis_lateral: np.ndarray  # (N,) m: pelvis y, the distance off the forward axis
     feet_contact: np.ndarray  # (N, 2) bool: left, right foot on the ground
     touchdown_alternates: np.ndarray  # (N,) bool: a foot touched down and it was not the last one to
+    touchdown_air_time: np.ndarray  # (N, 2) s: left, right foot's time in the air if it touched down now, else 0
     hip_pitch_velocity: np.ndarray  # (N, 2) rad/s: left, right hip pitch rates
     actions: np.ndarray  # (N, nu) in [-1, 1]
     time_alive: np.ndarray  # (N,) s since the episode began
     terminated: np.ndarray  # (N,) bool: ended early this step (fell)
     height_threshold: float  # m: the pelvis height under which the height penalty starts
     episode_seconds: float  # s: the time limit, to scale the time-alive bonus
+    swing_seconds: float  # s: the air time a step should last (air_time)
+
+
+def standing_state(n, **fields):
+    """A ``RewardState`` of ``n`` agents standing still and upright on both feet, facing +x, asked to
+    walk at 1 m/s, with every field given in ``fields`` instead (for tests and exercises)::
+
+        s = standing_state(2, pelvis_height=np.array([0.9, 0.4]))
+        TERMS["height"](s, 1)   # -0.5: the pelvis 0.4 m below the 0.8 m threshold, over 0.8
+    """
+    state = dict(
+        average_velocity=np.zeros((n, 2)), target_velocity=np.ones(n), pelvis_up=np.ones(n), torso_up=np.ones(n),
+        pelvis_forward=np.ones(n), pelvis_height=np.full(n, 0.95), pelvis_lateral=np.zeros(n),
+        feet_contact=np.ones((n, 2), bool), touchdown_alternates=np.zeros(n, bool),
+        touchdown_air_time=np.zeros((n, 2)), hip_pitch_velocity=np.zeros((n, 2)), actions=np.zeros((n, 14)),
+        time_alive=np.zeros(n), terminated=np.zeros(n, bool), height_threshold=0.8, episode_seconds=30.0,
+        swing_seconds=0.4)
+    unknown = set(fields) - set(state)
+    if unknown:
+        raise ValueError(f"unknown RewardState field(s) {sorted(unknown)}; valid: {', '.join(RewardState._fields)}")
+    state.update(fields)
+    return RewardState(**state)
 
 
 #: Every term by name, in declaration order (the rows of ``evaluate_terms``).
@@ -94,6 +117,25 @@ def phase_bonus(s, k):
 def phase_penalty(s, k):
     """-1 while both feet are on the ground (the paper's phase bonus used as a penalty)."""
     return -1.0 if s.feet_contact[k, 0] and s.feet_contact[k, 1] else 0.0
+
+
+@reward_term
+def air_time(s, k):
+    """Σ_feet [min(t_air, 2 t_s) - t_s] at each touchdown: a step whose foot was in the air t_air >= t_s
+    (s, swing_seconds) earns, a shorter one (a shuffle) costs. Rudin et al. 2022's feet-air-time reward,
+    capped at 2 t_s so that standing on one leg does not pay."""
+    total = 0.0
+    for side in range(2):
+        t_air = s.touchdown_air_time[k, side]
+        if t_air > 0.0:
+            total += min(t_air, 2.0 * s.swing_seconds) - s.swing_seconds
+    return total
+
+
+@reward_term
+def flight(s, k):
+    """-1 while both feet are off the ground: walking has no flight phase (running and hopping do)."""
+    return -1.0 if not s.feet_contact[k, 0] and not s.feet_contact[k, 1] else 0.0
 
 
 @reward_term

@@ -98,6 +98,7 @@ class BipedVecEnv:
         self._target = np.zeros(n)
         self._last_touchdown = np.full(n, -1)
         self._feet_before = np.zeros((n, 2), bool)
+        self._foot_air_time = np.zeros((n, 2))  # s each foot has been off the ground
         self._push_left = np.zeros(n)
         self._next_push = np.zeros(n)
         self._obs = np.zeros((n, OBSERVATION_SIZE), np.float32)
@@ -189,7 +190,7 @@ class BipedVecEnv:
             termination_height=np.array([float(each["termination_height"]) for each in per_skill]),
             min_torso_up=np.array([math.cos(math.radians(each["termination_angle"])) for each in per_skill]),
             terminate_on_contact=config["terminate_on_contact"], episode_steps=config["episode_steps"],
-            height_threshold=float(config["height_threshold"]),
+            height_threshold=float(config["height_threshold"]), swing_seconds=float(config["swing_seconds"]),
             episode_seconds=config["episode_steps"] * control_dt,
             term_positions=term_positions, skill_term_rows=term_rows, skill_term_weights=term_weights,
             skill_term_counts=term_counts)
@@ -199,13 +200,13 @@ class BipedVecEnv:
             weighted_terms=np.zeros((len(term_positions), n)), fell=np.zeros(n, bool),
             unstable=np.zeros(n, bool), truncated=np.zeros(n, bool), done=np.zeros(n, bool),
             time=np.zeros(n), average_velocity=np.zeros((n, 2)), feet_contact=np.zeros((n, 2), bool),
-            touchdown_alternates=np.zeros(n, bool), hip_pitch_velocity=np.zeros((n, 2)))
+            touchdown_alternates=np.zeros(n, bool), touchdown_air_time=np.zeros((n, 2)), hip_pitch_velocity=np.zeros((n, 2)))
         self._rules_fields, self._out_fields = tuple(self._rules), tuple(self._out)
 
     # -- state ----------------------------------------------------------------------------------
 
     _STATE_ARRAYS = ("_history", "_steps", "_return", "_target", "_last_touchdown", "_feet_before",
-                     "_push_left", "_next_push", "_obs", "_pose", "_start_x", "agent_skill", "_skill_shares",
+                     "_foot_air_time", "_push_left", "_next_push", "_obs", "_pose", "_start_x", "agent_skill", "_skill_shares",
                      "_last_x", "_switch_step")
 
     def get_state(self):
@@ -255,7 +256,7 @@ class BipedVecEnv:
         self._compiled(restart_kernel, self._tree_fields, agents, self._start_noise, scene.q, scene.v,
                        scene.body_contact, self._rules_fields, scene.drive_target, scene.external_force,
                        self._history, self._steps, self._return, self._last_touchdown, self._feet_before,
-                       self._push_left, self._target, self._obs, self._pose)
+                       self._foot_air_time, self._push_left, self._target, self._obs, self._pose)
         self._start_x[agents] = self._last_x[agents] = scene.q[agents, 0]
         self._skill_shares[agents] = 0.0
         self._switch_step[agents] = NO_SWITCH
@@ -301,7 +302,7 @@ class BipedVecEnv:
         self.total_steps += self.num_envs
         agents_args = (self._tree_fields, self._rules_fields, self._out_fields, scene.q, scene.v, scene.status,
                        scene.body_contact, self._history, self._steps, self._target, self._last_touchdown,
-                       self._feet_before, self._obs, self._pose, self.agent_skill)
+                       self._feet_before, self._foot_air_time, self._obs, self._pose, self.agent_skill)
         threads = numba.get_num_threads()
         # Few agents: one thread. Right after the physics' parallel region a second one costs more
         # than it saves (8 agents: 25 µs serial, 36 µs in chunks on 2 threads; even at 16).
