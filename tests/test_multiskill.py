@@ -276,6 +276,33 @@ def test_a_checkpoint_holds_every_policy_and_resumes_exactly(tmp_path):
     assert set(policies) == {"stand", "walk"} and policies["walk"] is not policies["stand"]
 
 
+def test_policies_start_from_a_single_skill_run_or_another_multi_skill_run(tmp_path):
+    from edubiped.rl.training import train_run
+
+    single = load_config("walk", [t for t in TINY if not t.startswith("multiskill")] + ["ppo.max_steps=256"])
+    train_run(single, tmp_path / "walk-run", echo=lambda line: None, make_plots_at_end=False)
+    walk_weights = torch.load(tmp_path / "walk-run" / "checkpoints" / "latest.pt", weights_only=True)["model"]
+    config = tiny_config("ppo.max_steps=256")
+    lines = []
+    trainer = multiskill.train_multiskill_run(config, tmp_path / "start", initialize_from=[f"walk={tmp_path / 'walk-run'}"],
+                                              echo=lines.append, stop_after_updates=0)
+    walk, stand = (trainer.policies[trainer.names.index(name)] for name in ("walk", "stand"))
+    assert all(torch.equal(walk.model.state_dict()[k], v) for k, v in walk_weights.items())
+    assert not torch.equal(stand.model.state_dict()["actor_mean.0.weight"], walk_weights["actor_mean.0.weight"])
+    assert any("initialised the walk policy" in line for line in lines)
+    multiskill.train_multiskill_run(config, tmp_path / "both", echo=lambda line: None)  # a finished multi-skill run
+    again = multiskill.train_multiskill_run(config, tmp_path / "again", echo=lambda line: None, stop_after_updates=0,
+                                            initialize_from=[f"stand={tmp_path / 'both'}"])
+    saved = multiskill.load_checkpoint(tmp_path / "both" / "checkpoints" / "latest.pt")["policies"]["stand"]["model"]
+    stand_again = again.policies[again.names.index("stand")].model.state_dict()
+    assert all(torch.equal(stand_again[k], v) for k, v in saved.items())
+    for bad, message in (("walk", r"takes POLICY=RUN, e\.g\. walk=results/walk-3M, with POLICY one of"),
+                         (f"jump={tmp_path / 'walk-run'}", r"POLICY one of"),
+                         (f"walk={tmp_path / 'nowhere'}", r"no run or checkpoint at")):
+        with pytest.raises(ValueError, match=message):
+            multiskill.initialize_policies(trainer, [bad])
+
+
 # -- bad input: one line naming the culprit and what is valid --------------------------------------
 def test_bad_input_is_one_line_naming_it_and_what_is_valid():
     env = BipedVecEnv(2, skill="walk", skills=("walk", "stand"))

@@ -49,8 +49,9 @@ def register(main, bench):
     @click.option("--run-id", required=True, help="Name of the run folder under --results-dir.")
     @click.option("--resume", is_flag=True, help="Continue the run from checkpoints/latest.pt.")
     @click.option("--force", is_flag=True, help="Delete an existing run folder of the same name first.")
-    @click.option("--initialize-from", "initialize_from", metavar="RUN",
-                  help="Start from the weights and normaliser of another run (or a .pt file).")
+    @click.option("--initialize-from", "initialize_from", metavar="RUN", multiple=True,
+                  help="Start from the weights and normaliser of another run (or a .pt file); for a "
+                       "multi-skill run POLICY=RUN, once per policy, e.g. walk=results/walk-3M.")
     @click.option("--seed", type=int, help="Overrides run.seed.")
     @click.option("--num-agents", type=int, help="Overrides env.num_agents.")
     @click.option("--max-steps", type=int, help="Overrides ppo.max_steps (also when resuming).")
@@ -75,12 +76,15 @@ def register(main, bench):
         from edubiped.rl.runlock import RunLock
         from edubiped.rl.training import EXIT_CODES, load_run_config, prepare_run_dir, run_dir_path, train_run
 
-        if sum([resume, force, initialize_from is not None]) > 1:
+        if sum([resume, force, bool(initialize_from)]) > 1:
             raise click.UsageError("use only one of --resume, --force and --initialize-from")
         with one_line_errors():
             if not resume:  # check the configuration before touching the run folder
                 config = resolve_training_config(config_name, overrides, seed, num_agents, max_steps, device,
                                                  threads)
+                if len(initialize_from) > 1 and "multiskill" not in config:
+                    raise click.UsageError("a single-skill run takes one --initialize-from RUN "
+                                           "(POLICY=RUN, once per policy, is for multi-skill runs)")
             with RunLock(run_dir_path(results_dir, run_id), echo=click.echo):
                 run_dir = prepare_run_dir(results_dir, run_id, resume=resume, force=force)
                 if resume:
@@ -102,8 +106,11 @@ def register(main, bench):
                 with Progress(unit="steps", desc=run_id) as progress:
                     from edubiped.rl.multiskill import is_multiskill, train_multiskill_run
 
-                    run = train_multiskill_run if is_multiskill(config) else train_run  # one policy or several
-                    trainer = run(config, run_dir, resume=resume, initialize_from=initialize_from,
+                    if is_multiskill(config):  # several policies: POLICY=RUN each
+                        run, start_from = train_multiskill_run, initialize_from
+                    else:
+                        run, start_from = train_run, (initialize_from[0] if initialize_from else None)
+                    trainer = run(config, run_dir, resume=resume, initialize_from=start_from,
                                         echo=progress.write, progress=progress)
         if trainer.interrupted:
             raise SystemExit(EXIT_CODES[trainer.interrupted])

@@ -469,6 +469,37 @@ def load_skill_policies(path_or_run, checkpoint="latest", results_dir="results",
     return {skill: loaded[names[p]] for skill, p in zip(table["skills"], policy_of_skill(table))}
 
 
+def initialize_policies(trainer, sources, results_dir="results"):
+    """Start policies from trained weights and normalisers (their optimisers and counters start
+    afresh): each of ``sources`` is ``POLICY=RUN``, RUN a single-skill run (or its ``.pt``) or a
+    multi-skill run holding a policy of that name, e.g. ``walk=results/walk-3M``. Returns {policy:
+    checkpoint path}; ConfigError or CheckpointError in one line for a bad entry."""
+    from edubiped.rl import checkpoints
+
+    loaded = {}
+    for text in ([sources] if isinstance(sources, str) else sources):
+        name, sep, source = str(text).partition("=")
+        if not sep or name not in trainer.names or not source:
+            raise ConfigError(f"--initialize-from {text!r}: a multi-skill run takes POLICY=RUN, e.g. "
+                              f"walk=results/walk-3M, with POLICY one of {', '.join(trainer.names)}")
+        path = find_checkpoint(source, "latest", results_dir)
+        try:
+            data = load_checkpoint(path)  # a multi-skill run's
+        except CheckpointError:
+            data = checkpoints.load_checkpoint(path)  # a single-skill run's, or its one-line error
+        if data.get("format") == FORMAT:
+            if name not in data["policies"]:
+                raise CheckpointError(f"{path} holds no {name!r} policy; it holds {sorted(data['policies'])}")
+            checkpoints.check_compatible(data, trainer.obs_dim, trainer.act_dim, path=str(path))
+            state = data["policies"][name]
+        else:
+            checkpoints.check_compatible(data, trainer.obs_dim, trainer.act_dim, path=str(path))
+            state = data
+        trainer.policies[trainer.names.index(name)].load_state_dict(state, weights_only=True)
+        loaded[name] = path
+    return loaded
+
+
 def is_multiskill(config):
     return "multiskill" in config
 
@@ -483,8 +514,6 @@ def train_multiskill_run(config, run_dir, resume=False, initialize_from=None, ec
     the trainer."""
     from edubiped.rl.training import Terminated, _raise_terminated, apply_threads, prune_step_checkpoints
 
-    if initialize_from is not None:
-        raise ConfigError("--initialize-from is not available for a multi-skill run")
     run_dir = Path(run_dir)
     (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
     apply_threads(config)
@@ -505,6 +534,8 @@ def train_multiskill_run(config, run_dir, resume=False, initialize_from=None, ec
         echo(f"resuming {run_dir.name} at round {trainer.updates}, {trainer.env_steps} env steps")
     else:
         config_module.write_toml(config, run_dir / "config.toml")
+        for name, path in initialize_policies(trainer, initialize_from or (), run_dir.parent).items():
+            echo(f"initialised the {name} policy's weights and normaliser from {path}")
     interval = config["run"]["checkpoint_interval"]
     this_call = 0
     main_thread = threading.current_thread() is threading.main_thread()
