@@ -57,23 +57,102 @@ def load(skill):
     return ShippedPolicy(skill)
 
 
-def _episodes(skill, policy, seeds, seconds, first_seed=0, gait=False):
+class SwitchingController:
+    """Stand and walk as one callable, the paper's switching at run time: each agent's action comes
+    from the stand policy where its observed target speed |v̂| is under ``stand_below`` (m/s) and
+    from the walk policy elsewhere, so whoever sets the target (a player's speed axis, a heuristic)
+    switches the skill. ``policies``: {"stand": callable, "walk": callable}."""
+
+    def __init__(self, policies, stand_below=0.05):
+        from edubiped.envs.observations import OBSERVATION_SLICES
+
+        self.policies, self.stand_below = dict(policies), stand_below
+        self._target = OBSERVATION_SLICES["target_velocity"].start
+
+    def __call__(self, obs):
+        obs = np.asarray(obs, np.float32)
+        batch = obs.reshape(-1, obs.shape[-1])
+        standing = np.abs(batch[:, self._target]) < self.stand_below
+        actions = np.empty((batch.shape[0], 14), np.float32)
+        for skill, rows in (("stand", standing), ("walk", ~standing)):
+            if rows.any():
+                actions[rows] = self.policies[skill](batch[rows])
+        return actions.reshape(obs.shape[:-1] + (14,))
+
+
+def load_candidate(skill, source, checkpoint="latest", results_dir="results"):
+    """A trained run's policy for ``skill`` as a deterministic callable, to check against the
+    acceptance before it ships: ``source`` a single-skill run or ``.pt``, or a multi-skill run
+    holding ``skill``; ConfigError or CheckpointError in one line otherwise."""
+    from edubiped.config import ConfigError
+    from edubiped.rl.checkpoints import CheckpointError, find_checkpoint
+    from edubiped.rl.multiskill import load_checkpoint as load_multiskill, load_skill_policies
+
+    if skill not in SKILLS or not source:
+        raise ConfigError(f"--policy {skill}={source}: expected SKILL=RUN with SKILL one of {', '.join(SKILLS)}")
+    path = find_checkpoint(source, checkpoint, results_dir)
+    try:
+        load_multiskill(path)
+    except CheckpointError:
+        trained = load_policy(path)
+    else:
+        policies = load_skill_policies(path)
+        if skill not in policies:
+            raise CheckpointError(f"{path} holds no {skill!r} policy; it holds {', '.join(policies)}")
+        trained = policies[skill]
+    return lambda obs: trained.act(obs, deterministic=True)
+
+
+def load_switching():
+    """The shipped stand and walk policies as one ``SwitchingController`` (ValueError in one line if
+    either does not ship)."""
+    return SwitchingController({skill: load(skill) for skill in ("stand", "walk")})
+
+
+#: Issue 14's acceptance, in one place: what each check runs and what it must meet.
+WALK_SPEED = 1.0  # m/s
+PUSH = {"force": 50.0, "duration": 0.2, "every": 4.0}  # N, s, s: the stand's pushes, random horizontal direction
+SWITCH_EVERY = (2.0, 4.0)  # s: the heuristic's wait between switches, uniform
+SWITCHING_SECONDS = 60.0
+GAIT = {"pelvis_height_ratio": 0.9, "flight_fraction": 0.05, "strides_per_second": (0.7, 1.3)}
+
+
+def _episodes(skill, policy, seeds, seconds, first_seed=0, gait=False, push=None, switch_every=None):
     """``seeds`` deterministic episodes at once (agent i seeded with first_seed + i, as
     ``BipedVecEnv.reset`` does) of at most ``seconds``: per episode (fell, time alive s, forward
-    speed m/s, mean |horizontal velocity| m/s, |y| at the end m), and the gait figures if asked."""
+    speed m/s, mean |horizontal velocity| m/s, |y| at the end m, switches), and the gait figures if
+    asked. ``push``: {force N, duration s, every s}, a push on the pelvis in a random horizontal
+    direction at every multiple of ``every``. ``switch_every`` (low, high) s: stand and walk switch
+    (``skill`` first) after waits drawn uniformly from it, the target 0 or WALK_SPEED with them."""
     from edubiped.biped.gait import GaitRecorder
     from edubiped.envs import BipedVecEnv
     from edubiped.envs.config import resolve_config
 
     defaults = resolve_config(skill)
-    steps = round(seconds / (defaults["physics_dt"] * defaults["decision_period"]))
-    env = BipedVecEnv(seeds, skill=skill, config={"episode_steps": steps})
+    dt = defaults["physics_dt"] * defaults["decision_period"]
+    steps = round(seconds / dt)
+    skills = (skill,) if switch_every is None else (skill,) + tuple(s for s in ("walk", "stand") if s != skill)
+    env = BipedVecEnv(seeds, skill=skill, skills=skills, config={"episode_steps": steps})
     obs, info = env.reset(seed=first_seed)
     start = info["pelvis_position"].copy()
     recorder = GaitRecorder(env) if gait else None
-    running, fell = np.ones(seeds, bool), np.zeros(seeds, bool)
+    rng = np.random.default_rng(10_000 + first_seed)  # pushes' directions and switches' waits
+    next_switch = rng.uniform(*switch_every, seeds) if switch_every is not None else None
+    running, fell, switches = np.ones(seeds, bool), np.zeros(seeds, bool), np.zeros(seeds, np.int64)
     time_alive, end, speed_sum = np.zeros(seeds), start.copy(), np.zeros(seeds)
-    while running.any():
+    for step in range(steps):
+        now = step * dt
+        if push is not None and step > 0 and step % round(push["every"] / dt) == 0:
+            for k in np.flatnonzero(running):
+                angle = rng.uniform(0.0, 2.0 * np.pi)
+                env.push(k, (push["force"] * np.cos(angle), push["force"] * np.sin(angle), 0.0), push["duration"])
+        if next_switch is not None:
+            for k in np.flatnonzero(running & (now >= next_switch)):
+                other = "stand" if env.active_skills()[k] == "walk" else "walk"
+                env.set_skill([k], other, target_velocity=WALK_SPEED if other == "walk" else 0.0)
+                next_switch[k] += rng.uniform(*switch_every)
+                switches[k] += 1
+            obs = env.observation()
         obs, _, terminated, truncated, info = env.step(policy(obs))
         speed_sum[running] += np.hypot(*info["pelvis_velocity"][running, :2].T)
         done = running & (terminated | truncated)  # info is the ending step's (the env resets after it)
@@ -81,35 +160,72 @@ def _episodes(skill, policy, seeds, seconds, first_seed=0, gait=False):
             recorder.record(env, info, done)
         time_alive[done], fell[done], end[done] = info["time"][done], info["fell"][done], info["pelvis_position"][done]
         running &= ~done
+        if not running.any():
+            break
     decisions = np.maximum(np.round(time_alive / env.control_dt), 1)
     result = {"fell": fell, "time_alive": time_alive,
               "forward_speed": (end[:, 0] - start[:, 0]) / np.maximum(time_alive, 1e-9),
-              "mean_abs_velocity": speed_sum / decisions, "drift": np.abs(end[:, 1] - start[:, 1])}
+              "mean_abs_velocity": speed_sum / decisions, "drift": np.abs(end[:, 1] - start[:, 1]),
+              "switches": switches}
     return result, (recorder.figures() if recorder is not None else None)
 
 
-def acceptance(seeds=10, seconds=20.0, first_seed=0):
-    """Issue 14's acceptance figures of the shipped policies (module docstring): {skill: {figure:
-    value, ..., "checks": {name: bool}, "passed": bool}} ("shipped": False for a skill with none)."""
+def _summary(episodes, seeds, seconds):
+    return {"shipped": True, "episodes": seeds, "seconds": seconds, "survived": int(np.sum(~episodes["fell"])),
+            "mean_forward_speed": float(np.mean(episodes["forward_speed"])),
+            "max_drift": float(np.max(episodes["drift"])),
+            "mean_abs_velocity": float(np.mean(episodes["mean_abs_velocity"]))}
+
+
+def acceptance(seeds=10, seconds=20.0, first_seed=0, policies=None, switching_seconds=None):
+    """Issue 14's acceptance figures (module docstring) of the shipped policies, or of ``policies``
+    {skill: callable} instead: {check: {figure: value, ..., "checks": {name: bool}, "passed": bool}}
+    for "walk", "stand", "stand_pushed" and "switching" ("shipped": False where a policy is missing).
+    ``switching_seconds`` defaults to SWITCHING_SECONDS (60 s)."""
+    if policies is None:
+        policies = {skill: load(skill) for skill in available()}
     report = {}
-    for skill in SKILLS:
-        if shipped_policy_path(skill) is None:
-            report[skill] = {"shipped": False, "passed": False}
-            continue
-        episodes, gait = _episodes(skill, load(skill), seeds, seconds, first_seed, gait=(skill == "walk"))
-        survived = int(np.sum(~episodes["fell"]))
-        row = {"shipped": True, "episodes": seeds, "seconds": seconds, "survived": survived,
-               "mean_forward_speed": float(np.mean(episodes["forward_speed"])),
-               "max_drift": float(np.max(episodes["drift"])),
-               "mean_abs_velocity": float(np.mean(episodes["mean_abs_velocity"]))}
-        if skill == "walk":
-            row["gait"] = gait
-            row["checks"] = {f"survive {math.ceil(0.9 * seeds)} of {seeds}": survived >= math.ceil(0.9 * seeds),
-                             "speed within ±20% of 1.0 m/s": abs(row["mean_forward_speed"] - 1.0) <= 0.2,
-                             "drift under 1 m": row["max_drift"] < 1.0}
+    if "walk" in policies:
+        episodes, gait = _episodes("walk", policies["walk"], seeds, seconds, first_seed, gait=True)
+        row = _summary(episodes, seeds, seconds)
+        row["gait"] = gait
+        low, high = GAIT["strides_per_second"]
+        cadence = [gait["strides_per_second_left"], gait["strides_per_second_right"]]
+        row["checks"] = {
+            f"survive {math.ceil(0.9 * seeds)} of {seeds}": row["survived"] >= math.ceil(0.9 * seeds),
+            f"speed within ±20% of {WALK_SPEED} m/s": abs(row["mean_forward_speed"] - WALK_SPEED) <= 0.2 * WALK_SPEED,
+            "drift under 1 m": row["max_drift"] < 1.0,
+            f"pelvis at {GAIT['pelvis_height_ratio']:.0%} of standing or more":
+                gait["pelvis_height_ratio"] >= GAIT["pelvis_height_ratio"],
+            f"both feet up under {GAIT['flight_fraction']:.0%} of the time": gait["flight_fraction"] < GAIT["flight_fraction"],
+            f"{low}-{high} strides per second per foot": all(low <= c <= high for c in cadence)}
+        report["walk"] = row
+    if "stand" in policies:
+        for name, push in (("stand", None), ("stand_pushed", PUSH)):
+            episodes, _ = _episodes("stand", policies["stand"], seeds, seconds, first_seed, push=push)
+            row = _summary(episodes, seeds, seconds)
+            if push is None:
+                row["checks"] = {f"survive {seeds} of {seeds}": row["survived"] == seeds,
+                                 "mean |velocity| under 0.1 m/s": row["mean_abs_velocity"] < 0.1}
+            else:
+                row["push"] = dict(push)
+                need = math.ceil(0.8 * seeds)
+                row["checks"] = {f"survive {need} of {seeds} under {push['force']:g} N pushes for {push['duration']:g} s "
+                                 f"every {push['every']:g} s": row["survived"] >= need}
+            report[name] = row
+    if "stand" in policies and "walk" in policies:
+        span = SWITCHING_SECONDS if switching_seconds is None else switching_seconds
+        controller = SwitchingController({"stand": policies["stand"], "walk": policies["walk"]})
+        episodes, _ = _episodes("walk", controller, seeds, span, first_seed, switch_every=SWITCH_EVERY)
+        row = _summary(episodes, seeds, span)
+        row["switches"] = int(np.sum(episodes["switches"]))
+        need = math.ceil(0.9 * seeds)
+        row["checks"] = {f"survive {need} of {seeds}, a switch every {SWITCH_EVERY[0]:g}-{SWITCH_EVERY[1]:g} s":
+                         row["survived"] >= need}
+        report["switching"] = row
+    for name in ("walk", "stand", "stand_pushed", "switching"):
+        if name in report:
+            report[name]["passed"] = all(report[name]["checks"].values())
         else:
-            row["checks"] = {f"survive {seeds} of {seeds}": survived == seeds,
-                             "mean |velocity| under 0.1 m/s": row["mean_abs_velocity"] < 0.1}
-        row["passed"] = all(row["checks"].values())
-        report[skill] = row
+            report[name] = {"shipped": False, "passed": False}
     return report

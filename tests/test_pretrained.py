@@ -37,7 +37,41 @@ def test_the_short_acceptance_run():
     walk = report["walk"]
     assert walk["shipped"] and walk["survived"] == 3 and walk["mean_forward_speed"] > 0.5
     assert walk["checks"]["survive 3 of 3"] and 0.9 < walk["gait"]["pelvis_height_ratio"] < 1.05
-    assert report["stand"] == {"shipped": False, "passed": False}
+    assert set(walk["checks"]) >= {"pelvis at 90% of standing or more", "both feet up under 5% of the time",
+                                   "0.7-1.3 strides per second per foot"}
+    if "stand" not in pretrained.available():
+        for check in ("stand", "stand_pushed", "switching"):
+            assert report[check] == {"shipped": False, "passed": False}
+
+
+def test_the_switching_controller_stands_where_the_target_is_zero_and_walks_elsewhere():
+    from edubiped.envs import OBSERVATION_SLICES
+
+    controller = pretrained.SwitchingController({"stand": lambda obs: np.full((len(obs), 14), -0.5),
+                                                 "walk": lambda obs: np.full((len(obs), 14), 0.5)})
+    obs = np.zeros((3, OBSERVATION_SLICES["target_velocity"].stop + 40), np.float32)
+    obs[:, OBSERVATION_SLICES["target_velocity"]] = np.array([[0.0], [1.0], [0.02]])
+    assert controller(obs)[:, 0].tolist() == [-0.5, 0.5, -0.5]
+    assert controller(obs[1]).shape == (14,) and controller(obs[1])[0] == 0.5
+
+
+def test_a_candidate_run_is_checked_on_every_acceptance_figure(tmp_path):
+    from edubiped.config import load_config
+    from edubiped.rl.training import train_run
+
+    tiny = ["env.num_agents=2", "ppo.buffer_size=64", "ppo.batch_size=32", "ppo.num_layers=1", "ppo.hidden_units=8",
+            "ppo.max_steps=64", "run.threads=1", "curriculum.enabled=false"]
+    train_run(load_config("stand", tiny), tmp_path / "stand-run", echo=lambda line: None, make_plots_at_end=False)
+    policies = {"walk": pretrained.load("walk"),
+                "stand": pretrained.load_candidate("stand", str(tmp_path / "stand-run"))}  # what --policy loads
+    report = pretrained.acceptance(seeds=2, seconds=4.5, policies=policies, switching_seconds=6.0)
+    assert report["stand"]["episodes"] == 2 and report["stand_pushed"]["push"] == pretrained.PUSH
+    assert set(report["stand"]["checks"]) == {"survive 2 of 2", "mean |velocity| under 0.1 m/s"}
+    assert report["switching"]["seconds"] == 6.0 and set(report) == {"walk", "stand", "stand_pushed", "switching"}
+    assert report["switching"]["switches"] >= 1 or report["switching"]["survived"] < 2
+    bad = CliRunner().invoke(main, ["evaluate", "--pretrained", "--policy", f"jump={tmp_path / 'stand-run'}"])
+    assert bad.exit_code != 0 and "expected SKILL=RUN with SKILL one of walk, stand" in bad.output
+    assert "Traceback" not in bad.output
 
 
 def test_evaluate_needs_a_run_or_pretrained():

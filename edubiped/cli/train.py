@@ -133,14 +133,20 @@ def register(main, bench):
                        "a multi-skill run is always evaluated so.")
     @click.option("--seconds", default=None, type=click.FloatRange(min=0.1),
                   help="Simulated seconds per episode: with --switching (default 60) or --pretrained (default 20).")
+    @click.option("--policy", "candidates", multiple=True, metavar="SKILL=RUN",
+                  help="With --pretrained: check this run's policy for SKILL (walk or stand) instead of the "
+                       "shipped one; RUN a single-skill run, a .pt, or a multi-skill run holding SKILL.")
     def evaluate(run, pretrained, episodes, seed, checkpoint, num_agents, stochastic, results_dir, as_json,
-                 switching, seconds):
+                 switching, seconds, candidates):
         """Evaluate a trained run: forward speed, distance, falls, episode length, reward terms, gait."""
         from edubiped.progress import Progress, format_seconds
         from edubiped.rl.training import evaluate_run
 
+        if candidates and not pretrained:
+            raise click.UsageError("--policy SKILL=RUN goes with --pretrained")
         if pretrained:
-            _evaluate_pretrained(episodes, 20.0 if seconds is None else seconds, as_json)
+            _evaluate_pretrained(episodes, 20.0 if seconds is None else seconds, as_json, candidates, checkpoint,
+                                 results_dir)
             return
         if run is None:
             raise click.UsageError("give a RUN (a run folder or id) or --pretrained")
@@ -184,27 +190,37 @@ def register(main, bench):
             else:
                 click.echo(f"{key:<26} {_format_value(value)}")
 
-    def _evaluate_pretrained(seeds, seconds, as_json):
-        from edubiped.pretrained import acceptance
+    def _evaluate_pretrained(seeds, seconds, as_json, candidates=(), checkpoint="latest", results_dir="results"):
+        from edubiped.pretrained import acceptance, available, load, load_candidate
 
         with one_line_errors():
-            report = acceptance(seeds=seeds, seconds=seconds)
+            policies = {skill: load(skill) for skill in available()}
+            for text in candidates:
+                skill, _, source = text.partition("=")
+                policies[skill] = load_candidate(skill, source, checkpoint, results_dir)
+            report = acceptance(seeds=seeds, seconds=seconds, policies=policies)
         if as_json:
             click.echo(json.dumps(report))
             return
-        click.echo(f"the shipped policies, unassisted, deterministic, {seeds} seeds x {seconds:g} s")
-        for skill, row in report.items():
+        which = "the shipped policies" + (f" (with {', '.join(candidates)})" if candidates else "")
+        click.echo(f"{which}, unassisted, deterministic, {seeds} seeds x {seconds:g} s")
+        for check, row in report.items():
             if not row["shipped"]:
-                click.echo(f"{skill}: not shipped: FAIL")
+                click.echo(f"{check}: no policy: FAIL")
                 continue
-            click.echo(f"{skill}: {row['survived']}/{row['episodes']} without a fall, forward speed "
-                       f"{row['mean_forward_speed']:.2f} m/s, mean |velocity| {row['mean_abs_velocity']:.2f} m/s, "
-                       f"largest drift {row['max_drift']:.2f} m: {'PASS' if row['passed'] else 'FAIL'}")
-            for check, ok in row["checks"].items():
-                click.echo(f"  {'pass' if ok else 'FAIL'}  {check}")
+            extra = f", {row['switches']} switches" if "switches" in row else ""
+            click.echo(f"{check}: {row['survived']}/{row['episodes']} without a fall in {row['seconds']:g} s{extra}, "
+                       f"forward speed {row['mean_forward_speed']:.2f} m/s, mean |velocity| "
+                       f"{row['mean_abs_velocity']:.2f} m/s, largest drift {row['max_drift']:.2f} m: "
+                       f"{'PASS' if row['passed'] else 'FAIL'}")
+            for name, ok in row["checks"].items():
+                click.echo(f"  {'pass' if ok else 'FAIL'}  {name}")
             for name, figure in (row.get("gait") or {}).items():
                 if name != "mean_abs_torque":
                     click.echo(f"  {'gait: ' + name:<28} {_format_value(figure)}")
+                else:
+                    click.echo(f"  {'gait: mean |torque| (N m)':<28} "
+                               + ", ".join(f"{joint} {value:.0f}" for joint, value in figure.items()))
 
     @main.command("export-policy")
     @click.argument("run")
