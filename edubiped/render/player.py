@@ -16,6 +16,12 @@ from edubiped.render.scene import SceneRenderer
 
 SPEED_STEP = 0.1  # m/s per key press
 MAX_SPEED = 3.0
+#: The target speed (m/s) a skill key sets for a skill that moves (stand sets 0).
+SKILL_KEY_SPEED = {"stand": 0.0, "walk": 1.0}
+#: What a headless recording of the multi-skill biped plays unless told otherwise (``--speeds``):
+#: walk 5 s at 1 m/s, stand 4 s, walk again; the recording lasts DEFAULT_SCHEDULE_SECONDS.
+DEFAULT_SPEED_SCHEDULE = "0:1.0,5:0,9:1.0"
+DEFAULT_SCHEDULE_SECONDS = 14.0
 PUSH_NEWTONS = 300.0  # horizontal push on the pelvis from the `p` key
 PUSH_SECONDS = 0.1
 DEFAULT_SKILLS = ("stand", "walk")
@@ -25,8 +31,8 @@ DEFAULT_SKILLS = ("stand", "walk")
 # the camera in VTK (the camera follows the biped anyway), `p` picks in VTK.
 KEY_TABLE = (
     ("Up", "target speed +0.1 m/s"),
-    ("Down", "target speed -0.1 m/s (0 = stand)"),
-    ("1..9", "pick a skill (1 stand, 2 walk)"),
+    ("Down", "target speed -0.1 m/s (near 0: stand)"),
+    ("1..9", "pick a skill (1 stand, 2 walk at 1 m/s)"),
     ("space", "pause / resume"),
     ("r", "reset the episode"),
     ("p", "push the pelvis sideways"),
@@ -43,13 +49,64 @@ def key_table_text():
     return "\n".join(f"{key:>8}  {action}" for key, action in KEY_TABLE)
 
 
+class SpeedSchedule:
+    """A scripted target speed for headless runs: ``SpeedSchedule.parse("0:1.0,5:0,9:1.0")`` is 1 m/s
+    from 0 s, 0 (stand) from 5 s, 1 m/s again from 9 s. ``at(t)`` is the speed (m/s) at simulated
+    time t (s): the value of the last entry whose time is <= t."""
+
+    def __init__(self, times, speeds):
+        self.times, self.speeds = tuple(float(t) for t in times), tuple(float(v) for v in speeds)
+
+    @classmethod
+    def parse(cls, text):
+        """From "TIME:SPEED,TIME:SPEED,...": times in s, increasing, the first 0; speeds in m/s in
+        [0, MAX_SPEED]. ValueError in one line naming the bad entry and what is valid."""
+        valid = (f"valid: comma-separated TIME:SPEED pairs, times in s increasing from 0, speeds in m/s "
+                 f"from 0 to {MAX_SPEED:g}, e.g. {DEFAULT_SPEED_SCHEDULE}")
+        times, speeds = [], []
+        for entry in str(text).split(","):
+            time_text, colon, speed_text = entry.strip().partition(":")
+            try:
+                time, speed = float(time_text), float(speed_text)
+            except ValueError:
+                time = speed = None
+            if not colon or time is None or not (np.isfinite(time) and np.isfinite(speed)):
+                raise ValueError(f"{entry.strip()!r} is not TIME:SPEED; {valid}")
+            if not 0.0 <= speed <= MAX_SPEED:
+                raise ValueError(f"speed {speed:g} in {entry.strip()!r} is out of range; {valid}")
+            if (not times and time != 0.0) or (times and time <= times[-1]):
+                raise ValueError(f"time {time:g} in {entry.strip()!r} is out of order; {valid}")
+            times.append(time)
+            speeds.append(speed)
+        return cls(times, speeds)
+
+    def at(self, time):
+        index = int(np.searchsorted(self.times, time + 1e-9, side="right")) - 1
+        return self.speeds[max(index, 0)]
+
+    def next_change_text(self, time):
+        """"next: 0 m/s at 5 s" for the first change after time (s), or "" after the last."""
+        later = [(t, v) for t, v in zip(self.times, self.speeds) if t > time + 1e-9]
+        return f"next: {later[0][1]:g} m/s at {later[0][0]:g} s" if later else ""
+
+    def __str__(self):
+        return ",".join(f"{t:g}:{v:g}" for t, v in zip(self.times, self.speeds))
+
+
 class PlayerControls:
-    """What the keys have asked for; the play loop reads and clears it every control step."""
+    """What the keys have asked for; the play loop reads and clears it every control step.
+
+    ``target_speed`` is the speed axis (m/s); a skill key sets ``skill`` and ``skill_requested`` and
+    moves the axis to the skill's speed (SKILL_KEY_SPEED: 0 for stand, 1 m/s for walk), so that an env
+    whose axis picks the skill (``PlayerSkillEnv``) agrees with the key. ``speed_keys_used`` says that
+    Up/Down were pressed (the live viewer then stops following a scripted schedule)."""
 
     def __init__(self, target_speed=0.0, skill="walk", skills=DEFAULT_SKILLS):
         self.target_speed = float(target_speed)
         self.skills = tuple(skills)
         self.skill = skill
+        self.skill_requested = False
+        self.speed_keys_used = False
         self.paused = False
         self.quit = False
         self.reset_requested = False
@@ -62,14 +119,17 @@ class PlayerControls:
         """Apply one key (VTK key name, e.g. "Up", "space", "1", "r"). Returns True if the key is ours."""
         if key == "Up":
             self.target_speed = min(MAX_SPEED, round(self.target_speed + SPEED_STEP, 3))
+            self.speed_keys_used = True
         elif key == "Down":
             self.target_speed = max(0.0, round(self.target_speed - SPEED_STEP, 3))
+            self.speed_keys_used = True
         elif key.isdigit() and key != "0":
             index = int(key) - 1
             if index < len(self.skills):
                 self.skill = self.skills[index]
-                if self.skill == "stand":
-                    self.target_speed = 0.0
+                self.skill_requested = True
+                if self.skill in SKILL_KEY_SPEED:
+                    self.target_speed = SKILL_KEY_SPEED[self.skill]
         elif key == "space":
             self.paused = not self.paused
         elif key == "r":
@@ -103,6 +163,14 @@ def model_shape_arrays(model):
     """(shape_type, shape_size, shape_body, body_names) of a physics.Model (arrays on model or model.tree)."""
     source = model if hasattr(model, "shape_type") else model.tree
     return source.shape_type, source.shape_size, source.shape_body, getattr(model, "body_names", None)
+
+
+def body_weight_newtons(model, gravity=9.81):
+    """W = m g (N) of a model with ``total_mass()`` (kg), for the force arrows' scale; else the default."""
+    from edubiped.render.scene import DEFAULT_BODY_WEIGHT_N
+
+    total_mass = getattr(model, "total_mass", None)
+    return float(total_mass()) * gravity if callable(total_mass) else DEFAULT_BODY_WEIGHT_N
 
 
 def target_velocity_vector(value):
@@ -147,7 +215,8 @@ class EnvRenderer:
         self.env = env
         shape_type, shape_size, shape_body, body_names = model_shape_arrays(env.model)
         self.scene = SceneRenderer(shape_type, shape_size, shape_body, body_names=body_names,
-                                   off_screen=not live, window_size=window_size)
+                                   off_screen=not live, window_size=window_size,
+                                   body_weight_n=body_weight_newtons(env.model))
         self.live = live
 
     def update(self, info=None, hud_extra=None):
@@ -190,11 +259,15 @@ class EnvRenderer:
 # Commands to the env (duck-typed: an env without a method simply ignores that key)
 # ------------------------------------------------------------------------------------------------
 def apply_commands(env, controls):
-    """Forward target speed and skill to the env, if it supports them."""
+    """Forward a requested skill, then the target speed, to the env, if it supports them; then the
+    controls' skill is the env's active one (an env whose speed axis picks the skill may switch)."""
+    if controls.skill_requested or getattr(env, "skill", controls.skill) != controls.skill:
+        controls.skill_requested = False
+        if hasattr(env, "set_skill") and getattr(env, "skill", None) != controls.skill:
+            env.set_skill(controls.skill)
     if hasattr(env, "set_target_speed"):
         env.set_target_speed(controls.target_speed)
-    if hasattr(env, "set_skill") and getattr(env, "skill", controls.skill) != controls.skill:
-        env.set_skill(controls.skill)
+    controls.skill = getattr(env, "skill", controls.skill)
 
 
 def apply_push(env, force):
@@ -209,13 +282,19 @@ def apply_push(env, force):
 # The play loop
 # ------------------------------------------------------------------------------------------------
 def play(make_env, policy, *, episodes=1, seconds=None, record=None, deterministic=True, skill="walk",
-         speed=None, fps=None, window_size=(640, 480), policies_by_skill=None, on_episode_end=None):
+         speed=None, fps=None, window_size=(640, 480), policies_by_skill=None, on_episode_end=None,
+         speed_schedule=None, on_step=None):
     """Run a policy in an env, live (record=None) or headless into record (an .mp4 or .gif path).
 
     make_env(render_mode) -> env with reset/step, ``model``, ``q`` and ``shape_poses()``; we render
-    ourselves, so it is called with render_mode=None. policy.act(obs, deterministic) -> action.
-    seconds caps each episode's simulated time (default: until the env ends it). Returns a list of
-    per-episode dicts (steps, seconds, return). In the live viewer, episodes repeat until `q`.
+    ourselves, so it is called with render_mode=None. policy.act(obs, deterministic) -> action; with
+    ``policies_by_skill`` {skill: policy}, the env's active skill's policy acts (``policy`` where it
+    has none). seconds caps each episode's simulated time (default: until the env ends it).
+    ``speed_schedule`` (a :class:`SpeedSchedule`) sets the target speed from each episode's time (in
+    the live viewer until Up or Down is pressed). ``on_step(time_s, env, info)`` is called after every
+    step (for tests and logs). Returns a list of per-episode dicts (steps, seconds, return, and
+    ``skills``: the (time, skill) of each change of active skill). In the live viewer, episodes repeat
+    until `q`.
     """
     if record is not None:
         check_video_path(record)  # fail before any simulation
@@ -239,7 +318,8 @@ def play(make_env, policy, *, episodes=1, seconds=None, record=None, determinist
         episode = 0
         while (recorder is None and not controls.quit) or (recorder is not None and episode < episodes):
             summaries.append(_run_episode(env, policy, policies_by_skill, renderer, recorder, controls,
-                                          seconds, control_dt, deterministic, seed=episode))
+                                          seconds, control_dt, deterministic, seed=episode,
+                                          speed_schedule=speed_schedule, on_step=on_step))
             if on_episode_end is not None:
                 on_episode_end(episode, summaries[-1])
             episode += 1
@@ -256,9 +336,12 @@ def play(make_env, policy, *, episodes=1, seconds=None, record=None, determinist
 
 
 def _run_episode(env, policy, policies_by_skill, renderer, recorder, controls, seconds, control_dt,
-                 deterministic, seed):
+                 deterministic, seed, speed_schedule=None, on_step=None):
     obs, info = env.reset(seed=seed)
+    if speed_schedule is not None and not controls.speed_keys_used:
+        controls.target_speed = speed_schedule.at(0.0)
     apply_commands(env, controls)
+    skill_changes = [(0.0, controls.skill)]
     steps, total_return, sim_time = 0, 0.0, 0.0
     terminated = truncated = False
     live = recorder is None
@@ -270,7 +353,13 @@ def _run_episode(env, policy, policies_by_skill, renderer, recorder, controls, s
             controls.reset_requested = False
             break
         if not (live and controls.paused):
+            if speed_schedule is not None and not controls.speed_keys_used:
+                controls.target_speed = speed_schedule.at(sim_time)
             apply_commands(env, controls)
+            if controls.skill != skill_changes[-1][1]:
+                skill_changes.append((round(sim_time, 6), controls.skill))
+            if hasattr(env, "observation"):  # the target speed just set, not the last step's
+                obs = env.observation()
             pushed = apply_push(env, controls.take_push())
             active_policy = policies_by_skill.get(controls.skill, policy)
             action = active_policy.act(obs, deterministic=deterministic)
@@ -280,7 +369,12 @@ def _run_episode(env, policy, policies_by_skill, renderer, recorder, controls, s
             total_return += float(reward)
             steps += 1
             sim_time += control_dt
-            renderer.scene.set_status(("pushed  " if pushed else "") + ("paused" if controls.paused else ""))
+            if on_step is not None:
+                on_step(sim_time, env, info)
+            status = ("pushed  " if pushed else "") + ("paused" if controls.paused else "")
+            if speed_schedule is not None and not controls.speed_keys_used:
+                status += speed_schedule.next_change_text(sim_time)
+            renderer.scene.set_status(status)
         else:
             renderer.scene.set_status("paused (space)")
         frame = renderer.draw(info, hud_extra={"skill": controls.skill})
@@ -299,7 +393,7 @@ def _run_episode(env, policy, policies_by_skill, renderer, recorder, controls, s
         if not (live and controls.paused) and (terminated or truncated or
                                                (seconds is not None and sim_time >= seconds - 1e-9)):
             break
-    return {"steps": steps, "seconds": sim_time, "return": total_return}
+    return {"steps": steps, "seconds": sim_time, "return": total_return, "skills": skill_changes}
 
 
 def bind_player_keys(scene, controls):
