@@ -59,8 +59,8 @@ def shape_mesh(pyvista, shape_type, size):
 
 def checker_ground(pyvista, size_m=400.0, square_m=1.0, texels_per_square=32):
     """A flat z = 0 plane and a checker texture (2 x 2 squares of texels_per_square texels) repeated so
-    that each square is square_m wide. Mipmapped and filtered: without it the far squares alias into
-    a flickering moiré (multisampling is off, see SceneRenderer)."""
+    that each square is square_m wide. Mipmapped: without it the far squares alias into a flickering
+    moiré (multisampling is off, see SceneRenderer); they fade to grey instead."""
     plane = pyvista.Plane(center=(0.0, 0.0, 0.0), direction=(0.0, 0.0, 1.0), i_size=size_m, j_size=size_m)
     plane.active_texture_coordinates = plane.active_texture_coordinates * (size_m / (2.0 * square_m))
     light, dark = np.array([212, 212, 206], np.uint8), np.array([160, 165, 170], np.uint8)
@@ -69,8 +69,9 @@ def checker_ground(pyvista, size_m=400.0, square_m=1.0, texels_per_square=32):
     texture = pyvista.Texture(texels)
     texture.repeat = True
     texture.interpolate = True
-    texture.mipmap = True
-    texture.SetMaximumAnisotropicFiltering(8.0)
+    texture.mipmap = True  # without: 2.4 s a frame in llvmpipe
+    # VTK's default (4x) anisotropic filtering made a frame 10x slower in llvmpipe (0.22 s vs 0.02 s).
+    texture.SetMaximumAnisotropicFiltering(1.0)
     return plane, texture
 
 
@@ -339,7 +340,7 @@ class SceneRenderer:
                 centre, force = now.get(key[1], (None, np.zeros(3)))
                 old_centre, old_force = self._contact_average.get(key, (centre, np.zeros(3)))
                 average = old_force + alpha * (force - old_force)
-                if np.linalg.norm(average) < 1.0:  # under 1 N: gone
+                if np.linalg.norm(average) < 0.05 * self.body_weight_n:  # under 2 cm drawn: a speck, gone
                     self._contact_average.pop(key, None)
                 else:
                     self._contact_average[key] = (centre if centre is not None else old_centre, average)
