@@ -119,7 +119,8 @@ ENV_KEYS = {
     "termination_height": (float, 0.55, _in(0.0, 2.0), "metres in [0, 2] (pelvis height)"),
     "termination_angle": (float, 60.0, _in(0.0, 180.0), "degrees in [0, 180] (torso tilt)"),
     "terminate_on_contact": (bool, True, None, "true or false"),
-    "height_threshold": (float, 0.8, _in(0.0, 2.0, low_open=True), "metres in (0, 2]"),
+    "height_threshold": (float, 0.9, _in(0.0, 2.0, low_open=True),
+                         "metres in (0, 2] (the height term charges a pelvis below it; standing: 0.995 m)"),
     "swing_seconds": (float, 0.4, _in(0.0, 5.0, low_open=True),
                       "seconds in (0, 5] (the air time a step should last: the air_time reward term)"),
     "velocity_window": (int, 10, _in(1, 10_000), "an int in [1, 10000] (physics steps)"),
@@ -128,8 +129,9 @@ ENV_KEYS = {
     "push_duration": (float, 0.2, _in(0.0, 10.0), "seconds in [0, 10]"),
     "push_interval": (float, 4.0, _in(0.0, 3600.0, low_open=True), "seconds in (0, 3600]"),
     "friction": (float, 1.1, _in(0.0, 10.0), "a Coulomb coefficient in [0, 10]"),
-    "reward": (object, None, lambda x: x is None or isinstance(x, dict),
-               "a table {term = weight} (valid terms: edubiped.envs.rewards.TERMS)"),
+    "reward": (object, None, lambda x: x is None or isinstance(x, (dict, str)),
+               "a table {term = weight} (valid terms: edubiped.envs.rewards.TERMS) or the name of a "
+               "composition of edubiped.envs.rewards.COMPOSITIONS (\"walk\", \"paper_walk\", \"stand\")"),
 }
 
 def _names(x):

@@ -35,7 +35,13 @@ def resolve_config(skill, config=None):
         except ConfigError as error:
             raise ValueError(str(error)) from None
     resolved["skill"] = skill
-    resolved["reward"] = dict(resolved["reward"] or SKILL_DEFAULTS[skill]["reward"])
+    reward = resolved["reward"] or SKILL_DEFAULTS[skill]["reward"]
+    if isinstance(reward, str):
+        if reward not in rewards.COMPOSITIONS:
+            raise ValueError(f"env.reward = {reward!r} is not a reward composition; valid: "
+                             f"{', '.join(rewards.COMPOSITIONS)} or a table {{term = weight}}")
+        reward = rewards.COMPOSITIONS[reward]
+    resolved["reward"] = dict(reward)
     rewards.check_weights(resolved["reward"])
     return resolved
 

@@ -212,25 +212,36 @@ def _evaluate_terms_compiled(s, values):
     return namespace["evaluate"]
 
 
-#: The walk policy's reward (paper listing, section 5.2.2), plus the deviation penalty of 10.3.
+#: The paper's walk reward (its listing, section 5.2.2), plus the deviation penalty of 10.3.
 #: The paper gives the terms, not their weights. These keep a standing agent's reward positive
 #: (-1 + 1 + 0.5 = +0.5 per step at v̄ = 0, v̂ = 1), so that falling early never pays: with
 #: E_v <= 0 dominating, a learner finds that ending the episode quickly is the best it can do.
-WALK = {"velocity": 1.0, "upright": 1.0, "forward": 0.5, "phase_bonus": 0.5, "time_alive": 1.0,
-        "limb": 0.2, "effort": 0.05, "joints_at_limit": 0.1, "height": 1.0, "deviation": 0.2,
-        "termination": 1.0}
+#: ``paper.toml`` trains with it (``reward = "paper_walk"``).
+PAPER_WALK = {"velocity": 1.0, "upright": 1.0, "forward": 0.5, "phase_bonus": 0.5, "time_alive": 1.0,
+              "limb": 0.2, "effort": 0.05, "joints_at_limit": 0.1, "height": 1.0, "deviation": 0.2,
+              "termination": 1.0}
+#: The walk skill's reward: the paper's with a gait. Its phase bonus pays per touchdown, so a
+#: shuffle earns most; in its place the air time pays steps of swing_seconds and more and costs
+#: shorter ones, the flight term keeps a foot down, and the deviation weighs more (measured in
+#: docs/results.md: at 3M steps 2.2 strides per second per foot instead of 6.4).
+WALK = {**{name: weight for name, weight in PAPER_WALK.items() if name != "phase_bonus"},
+        "deviation": 0.5, "air_time": 2.0, "flight": 1.0}
 #: The stand policy's reward (paper listing, section 5.2.2).
 STAND = {"upright": 1.0, "forward": 0.5, "time_alive": 1.0, "velocity": 1.0, "effort": 0.05,
          "height": 1.0, "termination": 1.0}
+#: The reward compositions by name: ``[env] reward = "paper_walk"`` picks one (a table of weights
+#: gives any other).
+COMPOSITIONS = {"walk": WALK, "paper_walk": PAPER_WALK, "stand": STAND}
 
 
 def reward_table():
-    """Every term with the first line of its docstring and its walk and stand weights, as a
+    """Every term with the first line of its docstring and its weights in each composition, as a
     Markdown table (docs/environment.md holds a copy; a test checks)."""
-    rows = ["| term | formula | walk weight | stand weight |", "|---|---|---|---|"]
+    rows = ["| term | formula | walk weight | paper_walk weight | stand weight |", "|---|---|---|---|---|"]
     for name, term in TERMS.items():
         formula = term.__doc__.strip().splitlines()[0].replace("|", "\\|")
-        rows.append(f"| `{name}` | {formula} | {WALK.get(name, '-')} | {STAND.get(name, '-')} |")
+        weights = " | ".join(str(COMPOSITIONS[c].get(name, "-")) for c in ("walk", "paper_walk", "stand"))
+        rows.append(f"| `{name}` | {formula} | {weights} |")
     return "\n".join(rows)
 
 
