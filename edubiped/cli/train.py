@@ -227,7 +227,8 @@ def register(main, bench):
     @click.argument("out", type=click.Path(dir_okay=False))
     @click.option("--checkpoint", default="best", show_default=True, help="latest, best or a .pt path.")
     @click.option("--results-dir", default="results", show_default=True, type=click.Path(file_okay=False))
-    def export_policy_command(run, out, checkpoint, results_dir):
+    @click.option("--skill", default=None, help="Of a multi-skill run: the skill whose policy to write.")
+    def export_policy_command(run, out, checkpoint, results_dir, skill):
         """Write a run's policy alone (weights and observation normaliser) to OUT, by its extension:
 
         \b
@@ -249,7 +250,7 @@ def register(main, bench):
 
                 size = export_onnx(run, out, checkpoint, results_dir)
             else:
-                size = export_policy(run, out, checkpoint, results_dir)
+                size = export_policy(run, out, checkpoint, results_dir, skill=skill)
         click.echo(f"wrote {out} ({size / 1e6:.1f} MB)")
 
     @main.command()
