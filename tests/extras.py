@@ -11,3 +11,13 @@ def require(module, extra="render"):
     if importlib.util.find_spec(module.split(".")[0]) is None:
         pytest.skip(f"{module} is not installed (the {extra} extra: pip install -e \".[{extra}]\")")
     return importlib.import_module(module)
+
+
+def require_offscreen_rendering():
+    """pyvista installed (else skip) and an off-screen OpenGL context available (else skip, saying why)."""
+    require("pyvista")
+    from edubiped.render import headless
+
+    reason = headless.offscreen_unavailable_reason()
+    if reason is not None:
+        pytest.skip(reason)

@@ -7,12 +7,11 @@ import pytest
 from click.testing import CliRunner
 
 from edubiped.cli import main
-from edubiped.render import headless
 from edubiped.render.player import (
     DEFAULT_SCHEDULE_SECONDS, DEFAULT_SPEED_SCHEDULE, PlayerControls, SpeedSchedule, apply_commands,
 )
 from edubiped.render.scene import FORCE_ARROW_BODY_WEIGHT_M, FORCE_ARROW_MAX_M, force_arrow_lengths, resultant_per_body
-from extras import require
+from extras import require, require_offscreen_rendering
 
 TINY = ["env.num_agents=4", "ppo.buffer_size=128", "ppo.batch_size=64", "ppo.num_layers=1", "ppo.hidden_units=16",
         "ppo.max_steps=256", "run.threads=1", "curriculum.enabled=false"]
@@ -21,10 +20,7 @@ SIZE = "160x128"
 
 @pytest.fixture(scope="module")
 def gl():
-    require("pyvista")
-    reason = headless.offscreen_unavailable_reason()
-    if reason is not None:
-        pytest.skip(reason)
+    require_offscreen_rendering()
 
 
 @pytest.fixture(scope="module")

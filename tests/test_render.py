@@ -17,17 +17,14 @@ from edubiped.render.player import PlayerControls, hud_from_info, key_table_text
 from edubiped.render.recorder import Recorder, check_video_path, pad_to_multiple
 from edubiped.render.scene import format_hud
 from edubiped.render.synthetic import stick_figure_poses, stick_figure_shapes
-from extras import require
+from extras import require, require_offscreen_rendering
 
 SIZE = (320, 240)  # small frames keep these tests fast; both sides divisible by 16
 
 
 @pytest.fixture(scope="module")
 def gl():
-    require("pyvista")
-    reason = headless.offscreen_unavailable_reason()
-    if reason is not None:
-        pytest.skip(reason)
+    require_offscreen_rendering()
 
 
 @pytest.fixture(scope="module")
