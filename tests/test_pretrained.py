@@ -25,12 +25,13 @@ def test_the_shipped_walk_policy_is_a_deterministic_numpy_callable():
 
 
 def test_a_skill_without_a_shipped_policy_is_one_line():
-    with pytest.raises(ValueError, match=r"no shipped policy for 'run'; shipped: walk"):
+    with pytest.raises(ValueError, match=r"no shipped policy for 'run'; shipped: walk, stand"):
         pretrained.load("run")
 
 
 def test_the_short_acceptance_run():
-    """3 seeds x 3 s: the shipped walk stays up and moves on; stand, not shipped yet, is not passed."""
+    """3 seeds x 3 s (switching 60 s): the shipped walk stays up and moves on, the stand stays up, the
+    switching biped stays up (the full run, 10 seeds x 20 s: docs/results.md)."""
     result = CliRunner().invoke(main, ["evaluate", "--pretrained", "--episodes", "3", "--seconds", "3", "--json"])
     assert result.exit_code == 0, result.output
     report = json.loads(result.output)
@@ -39,9 +40,9 @@ def test_the_short_acceptance_run():
     assert walk["checks"]["survive 3 of 3"] and 0.9 < walk["gait"]["pelvis_height_ratio"] < 1.05
     assert set(walk["checks"]) >= {"pelvis at 90% of standing or more", "both feet up under 5% of the time",
                                    "0.7-1.3 strides per second per foot"}
-    if "stand" not in pretrained.available():
-        for check in ("stand", "stand_pushed", "switching"):
-            assert report[check] == {"shipped": False, "passed": False}
+    assert report["stand"]["survived"] == 3 and report["stand"]["mean_abs_velocity"] < 0.5  # 3 s: still settling
+    assert report["stand_pushed"]["survived"] >= 2
+    assert report["switching"]["passed"] and report["switching"]["switches"] >= 3 * 60 / 4
 
 
 def test_the_switching_controller_stands_where_the_target_is_zero_and_walks_elsewhere():

@@ -122,7 +122,10 @@ def _multiskill_env_factory(policies, start_skill, assist=False, seconds=None):
 
         def make_env(render_mode):
             vec = multiskill.make_multiskill_env(config, num_agents=1, assisted=assist, episode_steps=episode_steps)
-            return PlayerSkillEnv(vec, table["switch_at"], table["switch_timeout"])
+            env = PlayerSkillEnv(vec, table["switch_at"], table["switch_timeout"])
+            if start_skill in env.skills:  # the run's schedule starts in its first skill; the player in this one
+                env.set_skill(start_skill)
+            return env
 
         return make_env
 
