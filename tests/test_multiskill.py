@@ -304,16 +304,17 @@ def test_policies_start_from_a_single_skill_run_or_another_multi_skill_run(tmp_p
 
 
 def test_a_skills_policy_is_exported_from_a_multi_skill_run_and_acts_the_same(tmp_path):
-    from edubiped.rl.checkpoints import CheckpointError, export_policy, load_policy
+    from edubiped.rl.checkpoints import CheckpointError, load_policy
+    from edubiped.rl.multiskill import export_skill_policy
 
     multiskill.train_multiskill_run(tiny_config("ppo.max_steps=256"), tmp_path / "both", echo=lambda line: None)
-    export_policy(tmp_path / "both", tmp_path / "stand.pt", checkpoint="latest", skill="stand")
+    export_skill_policy(tmp_path / "both", tmp_path / "stand.pt", "stand", checkpoint="latest")
     exported, in_run = load_policy(tmp_path / "stand.pt"), multiskill.load_skill_policies(tmp_path / "both")["stand"]
     obs = np.random.default_rng(0).normal(size=(5, in_run.metadata["obs_dim"])).astype(np.float32)
     assert exported.metadata["skill"] == "stand"
     assert np.array_equal(exported.act(obs, deterministic=True), in_run.act(obs, deterministic=True))
     with pytest.raises(CheckpointError, match=r"multi-skill run: name the skill to export, one of stand, walk"):
-        export_policy(tmp_path / "both", tmp_path / "x.pt", checkpoint="latest")
+        export_skill_policy(tmp_path / "both", tmp_path / "x.pt", checkpoint="latest")
 
 
 # -- bad input: one line naming the culprit and what is valid --------------------------------------

@@ -239,7 +239,7 @@ def register(main, bench):
         """
         from pathlib import Path
 
-        from edubiped.rl.checkpoints import export_policy
+        from edubiped.rl.multiskill import export_skill_policy
 
         suffix = Path(out).suffix.lower()
         if suffix not in (".pt", ".pth", ".onnx"):
@@ -250,7 +250,7 @@ def register(main, bench):
 
                 size = export_onnx(run, out, checkpoint, results_dir)
             else:
-                size = export_policy(run, out, checkpoint, results_dir, skill=skill)
+                size = export_skill_policy(run, out, skill, checkpoint, results_dir)
         click.echo(f"wrote {out} ({size / 1e6:.1f} MB)")
 
     @main.command()

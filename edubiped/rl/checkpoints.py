@@ -106,29 +106,11 @@ def load_policy(path_or_run, checkpoint="latest", results_dir="results", seed=0)
 POLICY_KEYS = ("format", "model", "normalizer", "obs_dim", "act_dim", "config", "skill", "env", "env_steps")
 
 
-def export_policy(path_or_run, out_path, checkpoint="best", results_dir="results", skill=None):
+def export_policy(path_or_run, out_path, checkpoint="best", results_dir="results"):
     """Write the slim policy file of a run (weights and observation normaliser; no optimiser,
-    RNG or env state) atomically to ``out_path``; returns its size in bytes. Of a multi-skill run,
-    the policy of ``skill`` (required there), in the same single-policy format."""
-    from edubiped.rl import multiskill
-
-    path = find_checkpoint(path_or_run, checkpoint, results_dir)
-    try:
-        run = multiskill.load_checkpoint(path)
-    except CheckpointError:
-        if skill is not None:
-            raise CheckpointError(f"{path} is a single-skill run: export it without a skill") from None
-        data = load_checkpoint(path)
-    else:
-        names = multiskill.policy_names(run["config"]["multiskill"])
-        if skill is None or skill not in run["config"]["multiskill"]["skills"]:
-            raise CheckpointError(f"{path} is a multi-skill run: name the skill to export, one of "
-                                  f"{', '.join(run['config']['multiskill']['skills'])}")
-        owner = names[list(run["config"]["multiskill"]["skills"]).index(skill) if len(names) > 1 else 0]
-        policy = run["policies"][owner]
-        data = {"format": FORMAT, "model": policy["model"], "normalizer": policy["normalizer"],
-                "obs_dim": run["obs_dim"], "act_dim": run["act_dim"], "skill": skill, "env": "biped",
-                "config": dict(run["config"], ppo=policy["ppo"]), "env_steps": int(policy["env_steps"])}
+    RNG or env state) atomically to ``out_path``; returns its size in bytes. (A multi-skill run's
+    policies: ``edubiped.rl.multiskill.export_skill_policy``.)"""
+    data = load_checkpoint(find_checkpoint(path_or_run, checkpoint, results_dir))
     atomic_torch_save({key: data[key] for key in POLICY_KEYS if key in data}, out_path)
     return Path(out_path).stat().st_size
 

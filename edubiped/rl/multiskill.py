@@ -448,6 +448,32 @@ def load_checkpoint(path):
     return data
 
 
+def export_skill_policy(path_or_run, out_path, skill=None, checkpoint="best", results_dir="results"):
+    """``edubiped export-policy``: of a multi-skill run, the policy of ``skill`` in the slim
+    single-policy format of ``checkpoints.export_policy`` (what edubiped/policies/ holds); of a
+    single-skill run (``skill`` None), that run's. Returns the size in bytes; CheckpointError in one
+    line for a missing or unknown skill."""
+    from edubiped.rl import checkpoints
+
+    path = find_checkpoint(path_or_run, checkpoint, results_dir)
+    try:
+        run = load_checkpoint(path)
+    except CheckpointError:
+        if skill is not None:
+            raise CheckpointError(f"{path} is a single-skill run: export it without a skill") from None
+        return checkpoints.export_policy(path, out_path)
+    skills = list(run["config"]["multiskill"]["skills"])
+    if skill not in skills:
+        raise CheckpointError(f"{path} is a multi-skill run: name the skill to export, one of {', '.join(skills)}")
+    names = policy_names(run["config"]["multiskill"])
+    policy = run["policies"][names[policy_of_skill(run["config"]["multiskill"])[skills.index(skill)]]]
+    data = {"format": checkpoints.FORMAT, "model": policy["model"], "normalizer": policy["normalizer"],
+            "obs_dim": run["obs_dim"], "act_dim": run["act_dim"], "skill": skill, "env": "biped",
+            "config": dict(run["config"], ppo=policy["ppo"]), "env_steps": int(policy["env_steps"])}
+    atomic_torch_save(data, out_path)
+    return Path(out_path).stat().st_size
+
+
 def load_skill_policies(path_or_run, checkpoint="latest", results_dir="results", seed=0):
     """{skill: TrainedPolicy} of a multi-skill run (the baseline: the same policy for every skill)."""
     path = find_checkpoint(path_or_run, checkpoint, results_dir)
