@@ -73,11 +73,14 @@ class SwitchingController:
         obs = np.asarray(obs, np.float32)
         batch = obs.reshape(-1, obs.shape[-1])
         standing = np.abs(batch[:, self._target]) < self.stand_below
-        actions = np.empty((batch.shape[0], 14), np.float32)
+        actions = None
         for skill, rows in (("stand", standing), ("walk", ~standing)):
             if rows.any():
-                actions[rows] = self.policies[skill](batch[rows])
-        return actions.reshape(obs.shape[:-1] + (14,))
+                chosen = np.asarray(self.policies[skill](batch[rows]), np.float32)
+                if actions is None:
+                    actions = np.empty((batch.shape[0], chosen.shape[-1]), np.float32)
+                actions[rows] = chosen
+        return actions.reshape(obs.shape[:-1] + actions.shape[-1:])
 
 
 def load_candidate(skill, source, checkpoint="latest", results_dir="results"):
