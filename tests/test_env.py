@@ -371,3 +371,16 @@ def test_the_env_runs_without_the_jit(tmp_path):
     saved = np.load(tmp_path / "t.npz")
     obs, reward = _trajectory()
     assert np.allclose(saved["arr_0"], obs, rtol=0, atol=1e-5) and np.allclose(saved["arr_1"], reward, atol=1e-5)
+
+
+def test_reward_compositions_by_name_and_the_paper_keeps_its_own():
+    from edubiped.config import load_config
+    from edubiped.envs.config import resolve_config
+
+    assert resolve_config("walk")["reward"] == rewards.WALK and "phase_bonus" not in rewards.WALK
+    assert resolve_config("walk", {"reward": "paper_walk"})["reward"] == rewards.PAPER_WALK
+    assert load_config("paper")["env"]["reward"] == "paper_walk"
+    assert {"air_time", "flight"} <= set(rewards.WALK) and rewards.PAPER_WALK["phase_bonus"] > 0
+    with pytest.raises(ValueError, match=r"env.reward = 'jog' is not a reward composition; valid: walk, paper_walk, "
+                                         r"stand or a table"):
+        resolve_config("walk", {"reward": "jog"})
