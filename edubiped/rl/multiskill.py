@@ -513,14 +513,12 @@ def initialize_policies(trainer, sources, results_dir="results"):
             data = load_checkpoint(path)  # a multi-skill run's
         except CheckpointError:
             data = checkpoints.load_checkpoint(path)  # a single-skill run's, or its one-line error
+        checkpoints.check_compatible(data, trainer.obs_dim, trainer.act_dim, path=str(path))
+        state = data  # a single-skill run's checkpoint holds one policy's model and normaliser
         if data.get("format") == FORMAT:
             if name not in data["policies"]:
                 raise CheckpointError(f"{path} holds no {name!r} policy; it holds {sorted(data['policies'])}")
-            checkpoints.check_compatible(data, trainer.obs_dim, trainer.act_dim, path=str(path))
             state = data["policies"][name]
-        else:
-            checkpoints.check_compatible(data, trainer.obs_dim, trainer.act_dim, path=str(path))
-            state = data
         trainer.policies[trainer.names.index(name)].load_state_dict(state, weights_only=True)
         loaded[name] = path
     return loaded
