@@ -2,6 +2,7 @@
 summary, and a second call that resumes (skips what is done)."""
 import csv
 
+import pytest
 from click.testing import CliRunner
 
 from edubiped.cli import main
@@ -67,3 +68,56 @@ def test_progress_counts_the_slices_and_ends_with_the_headline(tmp_path):
     text = out.getvalue()
     assert "[1/2] curriculum seed 0" in text and "[2/2] no_curriculum seed 0" in text and "left" in text
     assert "done:" in text and "no_curriculum: 0/1 seeds walk unassisted" in text
+
+
+MULTISKILL_TINY = ["env.num_agents=4", "ppo.buffer_size=128", "ppo.batch_size=64", "ppo.num_layers=1",
+                   "ppo.hidden_units=16", "run.threads=1", "curriculum.enabled=false"]
+
+
+def _first_layer(path, policy=None):
+    import torch
+
+    data = torch.load(path, weights_only=True)
+    state = data["policies"][policy] if policy else data
+    return state["model"]["actor_mean.0.weight"]
+
+
+def test_the_multiskill_experiment_side_by_side_every_arm_started_from_a_walker(tmp_path):
+    """`experiment multiskill --parallel 2 --initialize-from ...`: the four arms on the shared runner,
+    each policy starting from a (tiny) walker's weights, one evaluation under switching each."""
+    import torch
+
+    from edubiped.config import load_config
+    from edubiped.rl.multiskill_experiment import ARMS
+    from edubiped.rl.training import train_run
+
+    walker = tmp_path / "walker"  # another seed than the arms': its weights are not theirs by chance
+    train_run(load_config("walk", [*MULTISKILL_TINY, "ppo.max_steps=128", "run.seed=7"]), walker, echo=lambda line: None)
+    lines = []
+    rows = run_experiment("multiskill", steps=128, seeds=1, results_dir=tmp_path, eval_every=128, eval_episodes=2,
+                          eval_seconds=0.5, echo=lines.append, extra_overrides=MULTISKILL_TINY, parallel=2,
+                          initialize_from=[f"{policy}={walker}" for policy in ("walk", "stand", "shared")])
+    assert {row["arm"] for row in rows} == set(ARMS)
+    assert "2 trials side by side" in lines[0] and sum("starts from" in line for line in lines) == 7  # 3 x 2 + 1
+    start = _first_layer(walker / "checkpoints" / "latest.pt")
+    for arm in ARMS:
+        run_dir = tmp_path / "multiskill" / arm / "seed_0"
+        assert len(list(csv.DictReader(open(run_dir / "eval.csv")))) == 1
+        for policy in (("shared",) if arm == "switched_reward" else ("stand", "walk")):
+            # one small update away from the walker, far from a fresh network of seed 0
+            assert torch.allclose(_first_layer(run_dir / "checkpoints" / "latest.pt", policy), start, atol=0.02)
+
+
+def test_initialize_from_names_a_policy_of_the_arms(tmp_path):
+    from edubiped.config import ConfigError, load_config
+    from edubiped.rl.experiment import EXPERIMENTS, initial_checkpoints
+
+    configs = {arm: load_config("multiskill", [*MULTISKILL_TINY, *overrides])
+               for arm, overrides in {"two": [], "shared": ['multiskill.policy="shared"']}.items()}
+    for bad in ("run=results/x", "results/x", "jump=results/x"):
+        with pytest.raises(ConfigError, match="expected POLICY=RUN with POLICY one of shared, stand, walk"):
+            initial_checkpoints(configs, [bad], tmp_path)
+    single = {arm: load_config("walk", overrides) for arm, overrides in EXPERIMENTS["curriculum"]["arms"].items()}
+    with pytest.raises(ConfigError, match="give one RUN"):
+        initial_checkpoints(single, ["walk=a", "stand=b"], tmp_path)
+    assert initial_checkpoints(single, [], tmp_path) == {arm: {} for arm in single}

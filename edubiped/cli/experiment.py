@@ -23,9 +23,12 @@ def register(main, bench):
                   help="Seconds per evaluation episode (default: curriculum 20, multiskill 60).")
     @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
                   help="Override a config key in every arm, e.g. --set env.num_agents=8.")
+    @click.option("--initialize-from", "initialize_from", multiple=True, metavar="[POLICY=]RUN",
+                  help="Start every arm from trained weights: curriculum one RUN; multiskill POLICY=RUN "
+                       "per policy, e.g. walk=results/walk-6M, stand=..., shared=... (the baseline's).")
     @where_options
     def experiment(name, steps, seeds, run_id, results_dir, eval_every, eval_episodes, eval_seconds, overrides,
-                   ray_address, cpus_per_trial, parallel, retries):
+                   initialize_from, ray_address, cpus_per_trial, parallel, retries):
         """Train every arm of experiment NAME with the same seeds and budget, evaluate each unassisted as
         it goes, and compare (results/RUN_ID/summary.md, curves.png).
 
@@ -46,7 +49,7 @@ def register(main, bench):
                                echo=click.echo, extra_overrides=overrides,
                                progress=Progress(unit="slices", desc=f"experiment {name}", unit_scale=False),
                                ray_address=ray_address, parallel=parallel, cpus_per_trial=cpus_per_trial,
-                               retries=retries)
+                               retries=retries, initialize_from=initialize_from)
             except ClusterError as error:
                 raise click.ClickException(str(error)) from None
             except KeyboardInterrupt:

@@ -4,7 +4,10 @@
 folder when the slice runs on this machine, a temporary folder on a Ray worker. There it continues
 the run from ``checkpoints/latest.pt`` if the folder has one (else starts it from ``task.config``),
 stops at ``task.stop_at_env_steps`` and calls ``task.after`` (a function named by its module path,
-e.g. the experiment's unassisted evaluation), which may write more files into the folder.
+e.g. the experiment's unassisted evaluation), which may write more files into the folder. A
+multi-skill config (a ``[multiskill]`` table) trains with ``train_multiskill_run``, any other with
+``train_run``. A fresh trial may start from trained weights: ``task.initialize_from`` carries the
+checkpoints themselves as bytes, so that a worker needs no access to the launcher's results.
 
 A worker that shares no disk with the launcher gets the run folder as bytes (``pack(run_dir,
 SHIPPED)``: only when the trial resumes), trains in a temporary folder (``run_shipped_slice``) and
@@ -12,6 +15,7 @@ returns the files a run folder is read by (``RETURNED``) as bytes; the launcher 
 atomically into its own run folder (``land``), checkpoint before ``eval.csv``, so that a launcher
 killed while landing never records an evaluation whose checkpoint it lacks.
 """
+import fnmatch
 import importlib
 import os
 import socket
@@ -22,11 +26,12 @@ from pathlib import Path
 
 from edubiped.files import atomic_write
 
-#: What a resuming worker needs of the run folder (the run's own config, its rows and its state).
-SHIPPED = ("config.toml", "metrics.csv", "curriculum.csv", "eval.csv", "checkpoints/latest.pt")
+#: What a resuming worker needs of the run folder (the run's own config, its rows and its state), as
+#: glob patterns: a multi-skill run has a curriculum_<skill>.csv per skill.
+SHIPPED = ("config.toml", "metrics.csv", "curriculum*.csv", "eval.csv", "checkpoints/latest.pt")
 #: What comes back after a slice, in the order it is landed (step_<N>.pt and TensorBoard events stay
 #: behind on the worker: the final state is latest.pt, the best update best.pt).
-RETURNED = ("config.toml", "metrics.csv", "curriculum.csv", "checkpoints/best.pt", "checkpoints/latest.pt",
+RETURNED = ("config.toml", "metrics.csv", "curriculum*.csv", "checkpoints/best.pt", "checkpoints/latest.pt",
             "eval.csv")
 
 
@@ -38,13 +43,17 @@ class SliceTask:
     ``config``: the resolved configuration the slice trains with (the run's own when it resumes);
     ``stop_at_env_steps``: the slice ends at the first update boundary at or past it;
     ``after``: ``("module:function", kwargs)`` called as ``function(run_dir, env_steps, **kwargs)`` after
-    training, returning a dict (or None) that comes back as ``outcome["after"]``; ``attempt``: 1, 2, ...
+    training, returning a dict (or None) that comes back as ``outcome["after"]``; ``attempt``: 1, 2, ...;
+    ``initialize_from``: {policy: checkpoint bytes} a fresh trial starts from (policy "" for a
+    single-skill run; the policy of a multi-skill checkpoint is looked up by that name), ignored
+    once the trial has a checkpoint of its own.
     """
     key: str
     config: dict
     stop_at_env_steps: int
     after: tuple = None
     attempt: int = 1
+    initialize_from: dict = None
 
 
 def _quiet(line):
@@ -61,14 +70,24 @@ def train_slice(task, run_dir):
     """Train ``run_dir`` up to ``task.stop_at_env_steps`` and run ``task.after``; returns the outcome
     ``{"env_steps", "interrupted", "after", "host"}``. ``interrupted`` is the signal that stopped it
     (Ctrl-C or SIGTERM: ``latest.pt`` holds the last completed update), else None."""
+    from edubiped.rl.multiskill import is_multiskill, train_multiskill_run
     from edubiped.rl.training import prepare_run_dir, train_run
 
     run_dir = Path(run_dir)
     resume = (run_dir / "checkpoints" / "latest.pt").exists()
     if not resume:  # a fresh trial, or one whose earlier attempt failed before its first checkpoint
         prepare_run_dir(run_dir.parent, run_dir.name, force=True)
-    trainer = train_run(task.config, run_dir, resume=resume, echo=_quiet, make_plots_at_end=False,
-                        stop_at_env_steps=task.stop_at_env_steps)
+    multiskill = is_multiskill(task.config)
+    with tempfile.TemporaryDirectory(prefix="edubiped-init-") as tmp:
+        sources = []  # the initial checkpoints as files: "POLICY=path" (multi-skill) or a path
+        for name, data in ({} if resume else task.initialize_from or {}).items():
+            path = Path(tmp) / f"{name or 'policy'}.pt"
+            path.write_bytes(data)
+            sources.append(f"{name}={path}" if multiskill else str(path))
+        train = train_multiskill_run if multiskill else train_run
+        trainer = train(task.config, run_dir, resume=resume, echo=_quiet, make_plots_at_end=False,
+                        stop_at_env_steps=task.stop_at_env_steps,
+                        initialize_from=sources if multiskill else (sources[0] if sources else None))
     outcome = {"env_steps": int(trainer.env_steps), "interrupted": trainer.interrupted, "after": None,
                "host": socket.gethostname()}
     if trainer.interrupted is None and task.after is not None:
@@ -77,17 +96,22 @@ def train_slice(task, run_dir):
     return outcome
 
 
-def pack(run_dir, names=RETURNED):
-    """``{relative path: bytes}`` of those of ``names`` that exist in ``run_dir``."""
+def pack(run_dir, patterns=RETURNED):
+    """``{relative path: bytes}`` of the files of ``run_dir`` that match ``patterns`` (globs)."""
     run_dir = Path(run_dir)
-    return {name: (run_dir / name).read_bytes() for name in names if (run_dir / name).is_file()}
+    return {path.relative_to(run_dir).as_posix(): path.read_bytes()
+            for pattern in patterns for path in sorted(run_dir.glob(pattern)) if path.is_file()}
+
+
+def _landing_order(name):
+    """The index of the first ``RETURNED`` pattern ``name`` matches (-1: none, landed first)."""
+    return next((i for i, pattern in enumerate(RETURNED) if fnmatch.fnmatch(name, pattern)), -1)
 
 
 def land(files, run_dir):
     """Write every ``{relative path: bytes}`` into ``run_dir`` atomically, in ``RETURNED``'s order."""
     run_dir = Path(run_dir)
-    order = {name: i for i, name in enumerate(RETURNED)}
-    for name in sorted(files, key=lambda name: order.get(name, -1)):
+    for name in sorted(files, key=_landing_order):
         if Path(name).is_absolute() or ".." in Path(name).parts:  # a worker writes into this folder only
             raise ValueError(f"refusing to write {name!r} outside {run_dir}")
         target = run_dir / name

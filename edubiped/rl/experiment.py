@@ -15,6 +15,7 @@ mean forward speed within ±20% of the target (standing still for 20 s does not 
 time alive, forward speed, falls and sideways drift.
 """
 import csv
+import importlib
 import math
 import time
 from contextlib import ExitStack
@@ -32,12 +33,15 @@ from edubiped.rl.metrics import read_metrics
 from edubiped.rl.runlock import RunLock
 from edubiped.rl.training import load_run_config
 
-#: Each experiment: the shipped config it trains and its arms, {arm: [--set overrides]}.
+#: Each experiment: the shipped config it trains, its arms {arm: [--set overrides]} (or the dotted
+#: path of such a table), and the module that evaluates a slice and summarises the arms: its
+#: ``evaluate_slice``, ``landed_line``, ``summarise`` and ``headline`` (this module's for curriculum).
 EXPERIMENTS = {
-    "curriculum": {"config": "walk", "arms": {"curriculum": [], "no_curriculum": ["curriculum.enabled=false"]}},
-    # stand and walk: two policies against one with a switched reward (its own runner and evaluation)
-    "multiskill": {"config": "multiskill", "arms": "edubiped.rl.multiskill_experiment.ARMS", "eval_episodes": 10,
-                   "eval_seconds": 60.0, "run": "edubiped.rl.multiskill_experiment.run_multiskill_experiment"},
+    "curriculum": {"config": "walk", "arms": {"curriculum": [], "no_curriculum": ["curriculum.enabled=false"]},
+                   "module": "edubiped.rl.experiment"},
+    # stand and walk: two policies against one with a switched reward, evaluated under switching
+    "multiskill": {"config": "multiskill", "arms": "edubiped.rl.multiskill_experiment:ARMS", "eval_episodes": 10,
+                   "eval_seconds": 60.0, "module": "edubiped.rl.multiskill_experiment"},
 }
 EVAL_COLUMNS = ("env_steps", "episodes", "survived", "falls", "mean_time_alive", "mean_forward_speed",
                 "target_velocity", "mean_abs_drift", "wall_seconds",
@@ -113,33 +117,23 @@ def _write_rows(path, rows, columns):
 
 
 def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="results", eval_every=250_000,
-                   eval_episodes=5, eval_seconds=20.0, survive_fraction=0.8, echo=print, extra_overrides=(),
-                   progress=None, ray_address=None, parallel=1, cpus_per_trial=1, retries=2):
+                   eval_episodes=None, eval_seconds=None, survive_fraction=0.8, echo=print, extra_overrides=(),
+                   progress=None, ray_address=None, parallel=1, cpus_per_trial=1, retries=2, initialize_from=()):
     """Train and evaluate every arm and seed of experiment ``name`` (module docstring); returns the
     summary rows. Resumes what an earlier call with the same arguments left. ``progress`` (an
     ``edubiped.progress.Progress``, optional) counts the slices and says how long is left; without it
     each slice's line goes to ``echo``. Where the slices run (``edubiped.cluster.runners.make_runner``):
     here one after another (default), ``parallel`` side by side, or Ray tasks at ``ray_address``
-    ("" = Ray's default) of ``cpus_per_trial`` CPUs each; a failed slice is tried ``retries`` more times."""
+    ("" = Ray's default) of ``cpus_per_trial`` CPUs each; a failed slice is tried ``retries`` more times.
+    ``initialize_from``: trained weights every arm starts from (``initial_checkpoints``)."""
     if name not in EXPERIMENTS:
         raise config_module.ConfigError(f"unknown experiment {name!r}; valid: {', '.join(EXPERIMENTS)}")
-    spec = EXPERIMENTS[name]
+    spec = dict(EXPERIMENTS[name])
+    if isinstance(spec["arms"], str):  # named by path: imported only when that experiment runs
+        spec["arms"] = _named(spec["arms"])
+    report = importlib.import_module(spec["module"])
     eval_episodes = eval_episodes or spec.get("eval_episodes", 5)  # None: the experiment's own
     eval_seconds = eval_seconds or spec.get("eval_seconds", 20.0)
-    if "run" in spec and (ray_address is not None or parallel > 1):
-        raise config_module.ConfigError(f"experiment {name!r} runs on this machine only, one trial at a time "
-                                        "(no --ray or --parallel yet)")
-    if "run" in spec:  # an experiment with its own runner, named by module path (imported only when run)
-        import importlib
-
-        def load(dotted):
-            module, attribute = dotted.rsplit(".", 1)
-            return getattr(importlib.import_module(module), attribute)
-
-        return load(spec["run"])(name, dict(spec, arms=load(spec["arms"])), steps=steps, seeds=seeds, run_id=run_id,
-                                 results_dir=results_dir, eval_every=eval_every, eval_episodes=eval_episodes,
-                                 eval_seconds=eval_seconds, echo=echo, extra_overrides=extra_overrides,
-                                 progress=progress)
     root = Path(results_dir) / (run_id or name)
     points = list(range(eval_every, steps, eval_every)) + [steps]
     trials = [(arm, seed) for seed in range(seeds) for arm in spec["arms"]]
@@ -147,8 +141,10 @@ def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="res
     def overrides_of(arm, seed):
         return [*spec["arms"][arm], *extra_overrides, f"run.seed={seed}", f"ppo.max_steps={steps}"]
 
+    arm_configs = {arm: config_module.load_config(spec["config"], overrides_of(arm, 0)) for arm in spec["arms"]}
     for arm, seed in trials:  # every arm's configuration checked before anything trains (a ConfigError)
         config_module.load_config(spec["config"], overrides_of(arm, seed))
+    initial = initial_checkpoints(arm_configs, initialize_from, results_dir)
     noted = set()  # runs whose resume with their own config was reported
 
     def plan(arm, seed):
@@ -157,11 +153,13 @@ def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="res
 
         def make_task(point):
             config = config_module.load_config(spec["config"], overrides_of(arm, seed))
-            if (run_dir / "checkpoints" / "latest.pt").exists():
+            fresh = not (run_dir / "checkpoints" / "latest.pt").exists()
+            if not fresh:
                 config = _config_to_resume(run_dir, config, echo if run_dir not in noted else None)
                 noted.add(run_dir)
             return SliceTask(f"{arm}/seed_{seed}", config, point, after=(
-                "edubiped.rl.experiment:evaluate_slice", {"episodes": eval_episodes, "seconds": eval_seconds}))
+                f"{spec['module']}:evaluate_slice", {"episodes": eval_episodes, "seconds": eval_seconds}),
+                initialize_from={policy: path.read_bytes() for policy, path in initial[arm].items()} if fresh else None)
 
         left = [point for point in points if not any(int(row["env_steps"]) >= point for row in evals)]
         return TrialPlan(f"{arm}/seed_{seed}", run_dir, left, make_task)
@@ -177,22 +175,26 @@ def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="res
     echo(f"experiment {name}: {len(spec['arms'])} arms x {seeds} seeds, {steps:,} env steps each, "
          f"unassisted evaluation every {eval_every:,} steps ({eval_episodes} episodes of {eval_seconds:g} s) "
          f"into {root}/, on {runner.where}")
+    for arm, sources in initial.items():
+        for policy, path in sources.items():
+            echo(f"  {arm}: {('the ' + policy + ' policy') if policy else 'the policy'} starts from {path}")
+
+    def summarise():
+        return report.summarise(root, spec, seeds, eval_episodes, eval_seconds, survive_fraction=survive_fraction)
 
     def landed(trial, point, outcome):
         nonlocal slices_done, trained
         slices_done += 1
         trained += 1
-        result = outcome["after"]
         line = (f"[{slices_done}/{slices_total}] {trial.key.replace('/seed_', ' seed ')} at {outcome['env_steps']:,} "
-                f"steps: unassisted {result['survived']}/{eval_episodes} survive {eval_seconds:g} s, time alive "
-                f"{result['mean_time_alive']:.1f} s, speed {result['mean_forward_speed']:.2f} m/s")
+                f"steps: {report.landed_line(outcome['after'], eval_episodes, eval_seconds)}")
         if progress is not None:
             progress.update(slices_done, line)
         else:
             elapsed = time.perf_counter() - started
             echo(f"{line} (about {elapsed / trained * (slices_total - slices_done) / 60:.0f} min left)")
         if slices_done % len(trials) == 0:  # after every round
-            summarise(root, spec, seeds, eval_episodes, survive_fraction)
+            summarise()
 
     with ExitStack() as locks:
         for trial in plans:  # every run folder held for the whole experiment
@@ -201,11 +203,8 @@ def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="res
             given_up = run_trials(plans, runner, retries=retries, on_landed=landed, echo=echo)
         finally:
             runner.close()
-    summary = summarise(root, spec, seeds, eval_episodes, survive_fraction)
-    headline = [f"  {row['arm']}: {row['seeds_walking']}/{row['seeds']} seeds walk unassisted; at "
-                f"{row['env_steps'] / 1e6:.2f}M steps {row['final_survived_mean']:.1f}/{eval_episodes} survive "
-                f"{eval_seconds:g} s at {row['final_mean_forward_speed_mean']:.2f} m/s" for row in summary]
-    lines = [f"done: {root}/summary.md (curves.png beside it)", *headline]
+    summary = summarise()
+    lines = [f"done: {root}/summary.md (curves.png beside it)", *report.headline(summary, eval_episodes, eval_seconds)]
     lines += [f"  given up: {key}: {error}; run the same command to try it again" for key, error in given_up.items()]
     if progress is not None:
         progress.close(lines)
@@ -213,6 +212,47 @@ def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="res
         for line in lines:
             echo(line)
     return summary
+
+
+def _named(dotted):
+    """The object ``"package.module:attribute"`` names."""
+    module, attribute = dotted.split(":")
+    return getattr(importlib.import_module(module), attribute)
+
+
+def initial_checkpoints(arm_configs, sources, results_dir="results"):
+    """Which trained weights each arm starts from: {arm: {policy: checkpoint path}}. ``sources``
+    (``--initialize-from``): for a single-skill experiment one RUN (a run folder or ``.pt``), the
+    start of every arm; for a multi-skill one ``POLICY=RUN`` entries, each the start of that policy
+    in every arm that has it (e.g. ``walk=results/walk-6M``, ``shared=results/walk-6M`` for the
+    baseline's one policy; a policy without an entry starts afresh). ConfigError in one line for an
+    entry no arm can take."""
+    from edubiped.rl.checkpoints import find_checkpoint
+    from edubiped.rl.multiskill import check_multiskill, is_multiskill, policy_names
+
+    sources = [str(text) for text in sources]
+    names = {arm: (policy_names(check_multiskill(config)) if is_multiskill(config) else ("",))
+             for arm, config in arm_configs.items()}
+    every = sorted({name for arm_names in names.values() for name in arm_names})
+    initial = {arm: {} for arm in arm_configs}
+    if every == [""]:  # single-skill arms: one run for all
+        if len(sources) > 1 or any("=" in text and not Path(text).exists() for text in sources):
+            raise config_module.ConfigError(f"--initialize-from: this experiment's arms train one policy; give one "
+                                            f"RUN (a run folder or .pt), not {', '.join(map(repr, sources))}")
+        for text in sources:
+            path = find_checkpoint(text, "latest", results_dir)
+            initial = {arm: {"": path} for arm in arm_configs}
+        return initial
+    for text in sources:
+        name, sep, source = text.partition("=")
+        if not sep or not source or name not in every:
+            raise config_module.ConfigError(f"--initialize-from {text!r}: expected POLICY=RUN with POLICY one of "
+                                            f"{', '.join(every)} (the policies of this experiment's arms)")
+        path = find_checkpoint(source, "latest", results_dir)
+        for arm in arm_configs:
+            if name in names[arm]:
+                initial[arm][name] = path
+    return initial
 
 
 def _config_to_resume(run_dir, config, echo=None):
@@ -239,7 +279,20 @@ def _walks(row, survive_fraction):
     return row["survived"] >= survive_fraction * row["episodes"] and on_speed
 
 
-def summarise(root, spec, seeds, eval_episodes, survive_fraction):
+def landed_line(result, eval_episodes, eval_seconds):
+    """What a slice's unassisted evaluation found, for its progress line."""
+    return (f"unassisted {result['survived']}/{eval_episodes} survive {eval_seconds:g} s, time alive "
+            f"{result['mean_time_alive']:.1f} s, speed {result['mean_forward_speed']:.2f} m/s")
+
+
+def headline(summary, eval_episodes, eval_seconds):
+    """The closing lines: per arm, how many seeds walk alone and the last evaluation."""
+    return [f"  {row['arm']}: {row['seeds_walking']}/{row['seeds']} seeds walk unassisted; at "
+            f"{row['env_steps'] / 1e6:.2f}M steps {row['final_survived_mean']:.1f}/{eval_episodes} survive "
+            f"{eval_seconds:g} s at {row['final_mean_forward_speed_mean']:.2f} m/s" for row in summary]
+
+
+def summarise(root, spec, seeds, eval_episodes, eval_seconds, survive_fraction=0.8):
     """summary.csv, summary.md and curves.png for the arms of an experiment folder."""
     rows, curves = [], {}
     for arm in spec["arms"]:

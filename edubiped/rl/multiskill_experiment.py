@@ -8,26 +8,23 @@ switch wait for a foot event? Arms, all from ``edubiped/configs/multiskill.toml`
 - ``timed_switch``: (c) = (a) with each switch waiting for a left-foot touchdown (time-out 1 s);
 - ``global_input``: (d) = (a) with one input for all agents (they switch together).
 
-Like the curriculum experiment (``edubiped.rl.experiment``): a slice of ``eval_every`` env steps at a
-time, round-robin over seeds and arms, each run an ordinary multi-skill run folder
-``results/ID/<arm>/seed_<s>/``; after each slice an unassisted evaluation under the same heuristic
-switching (``multiskill.evaluate_switching``: a switch every 2-4 s, 60 s episodes, 10 per seed) is a
-row of its ``eval.csv``; running the command again resumes. ``summary.md``, ``summary.csv`` and
+``edubiped.rl.experiment.run_experiment`` runs it as it runs the curriculum experiment (a slice of
+``eval_every`` env steps at a time, round-robin over seeds and arms, here, side by side or on Ray;
+each run an ordinary multi-skill run folder ``results/ID/<arm>/seed_<s>/``; running the command
+again resumes); this module says what a slice is judged by: an unassisted evaluation under the same
+heuristic switching (``multiskill.evaluate_switching``: a switch every 2-4 s, 60 s episodes, 10 per
+seed), a row of the run's ``eval.csv``. ``summary.md``, ``summary.csv`` and
 ``curves.png`` compare the arms: falls per 100 switches, speed-tracking error per skill, time to
 settle after a switch (speed within 0.1 m/s of the new target).
 """
-import time
 from pathlib import Path
 
 import numpy as np
 
-from edubiped import config as config_module
 from edubiped.files import atomic_write_text
 from edubiped.rl.experiment import _read_rows, _write_rows, plot_arm_curves, plus_minus
 from edubiped.rl.metrics import read_metrics
-from edubiped.rl.multiskill import evaluate_switching, train_multiskill_run
-from edubiped.rl.runlock import RunLock
-from edubiped.rl.training import load_run_config, prepare_run_dir
+from edubiped.rl.multiskill import evaluate_switching
 
 ARMS = {
     "two_policies": [],
@@ -43,65 +40,31 @@ SUMMARY_KEYS = ("falls_per_100_switches", *(f"{skill}/speed_error" for skill in 
                 "settled_fraction")
 
 
-def run_multiskill_experiment(name, spec, steps, seeds, run_id=None, results_dir="results", eval_every=250_000,
-                              eval_episodes=10, eval_seconds=60.0, echo=print, extra_overrides=(), progress=None,
-                              **unused):
-    """Train and evaluate every arm and seed (module docstring); returns the summary rows."""
-    root = Path(results_dir) / (run_id or name)
-    points = list(range(eval_every, steps, eval_every)) + [steps]
-    trials = [(arm, seed) for seed in range(seeds) for arm in spec["arms"]]
-    started, slices_done, trained, total = time.perf_counter(), 0, 0, len(points) * len(trials)
-    if progress is not None:
-        echo = progress.write
-        progress.start(total=total)
-    echo(f"experiment {name}: {len(spec['arms'])} arms x {seeds} seeds, {steps:,} env steps each, evaluated "
-         f"unassisted under switching every {eval_every:,} steps ({eval_episodes} episodes of {eval_seconds:g} s) "
-         f"into {root}/")
-    summary = []
-    for point in points:
-        for arm, seed in trials:
-            run_dir = root / arm / f"seed_{seed}"
-            evals = _read_rows(run_dir / "eval.csv")
-            if any(int(row["env_steps"]) >= point for row in evals):
-                slices_done += 1
-                continue
-            overrides = [*spec["arms"][arm], *extra_overrides, f"run.seed={seed}", f"ppo.max_steps={steps}"]
-            config = config_module.load_config(spec["config"], overrides)
-            with RunLock(run_dir, echo=echo, command=f"edubiped experiment {name}"):
-                resume = (run_dir / "checkpoints" / "latest.pt").exists()
-                if resume:  # a run continues with its own config; only the budget may grow
-                    config = load_run_config(run_dir)
-                    config["ppo"]["max_steps"] = steps
-                else:
-                    prepare_run_dir(run_dir.parent, run_dir.name, force=True)
-                trainer = train_multiskill_run(config, run_dir, resume=resume, echo=lambda line: None,
-                                               stop_at_env_steps=point)
-                if trainer.interrupted:
-                    raise KeyboardInterrupt
-                result = evaluate_switching(run_dir, episodes=eval_episodes, seconds=eval_seconds)
-                result.update(env_steps=trainer.env_steps, wall_seconds=read_metrics(run_dir)[-1]["wall_seconds"])
-                _write_rows(run_dir / "eval.csv", evals + [result], EVAL_COLUMNS)
-            slices_done += 1
-            trained += 1
-            line = (f"[{slices_done}/{total}] {arm} seed {seed} at {trainer.env_steps:,} steps: "
-                    f"{result['falls']} falls in {result['switches']} switches, speed error stand "
-                    f"{result['stand/speed_error']:.2f} walk {result['walk/speed_error']:.2f} m/s, settles in "
-                    f"{result['settle_seconds']:.2f} s")
-            if progress is not None:
-                progress.update(slices_done, line)
-            else:
-                elapsed = time.perf_counter() - started
-                echo(f"{line} (about {elapsed / trained * (total - slices_done) / 60:.0f} min left)")
-        summary = summarise(root, spec, seeds, eval_episodes, eval_seconds)
-    lines = [f"done: {root}/summary.md (curves.png beside it)"]
-    if progress is not None:
-        progress.close(lines)
-    else:
-        echo(lines[0])
-    return summary
+def evaluate_slice(run_dir, env_steps, episodes=10, seconds=60.0):
+    """After a slice (``edubiped.cluster.trial.SliceTask.after``): the unassisted evaluation under
+    switching, appended to the run's ``eval.csv`` (with the env steps and the run's own training
+    time so far, from ``metrics.csv``) and returned."""
+    result = evaluate_switching(run_dir, episodes=episodes, seconds=seconds)
+    result.update(env_steps=env_steps, wall_seconds=read_metrics(run_dir)[-1]["wall_seconds"])
+    _write_rows(Path(run_dir) / "eval.csv", _read_rows(Path(run_dir) / "eval.csv") + [result], EVAL_COLUMNS)
+    return result
 
 
-def summarise(root, spec, seeds, eval_episodes, eval_seconds):
+def landed_line(result, eval_episodes, eval_seconds):
+    """What a slice's evaluation under switching found, for its progress line."""
+    return (f"{result['falls']} falls in {result['switches']} switches, speed error stand "
+            f"{result['stand/speed_error']:.2f} walk {result['walk/speed_error']:.2f} m/s, settles in "
+            f"{result['settle_seconds']:.2f} s")
+
+
+def headline(summary, eval_episodes, eval_seconds):
+    """The closing lines: per arm, the last evaluation's falls and settling."""
+    return [f"  {row['arm']}: at {row['env_steps'] / 1e6:.2f}M steps {row['falls_per_100_switches_mean']:.1f} falls "
+            f"per 100 switches, walk speed error {row['walk/speed_error_mean']:.2f} m/s, settles in "
+            f"{row['settle_seconds_mean']:.2f} s" for row in summary]
+
+
+def summarise(root, spec, seeds, eval_episodes, eval_seconds, **unused):
     """summary.csv, summary.md and curves.png: per arm the last evaluation, mean ± spread over seeds."""
     rows, curves = [], {}
     for arm in spec["arms"]:
