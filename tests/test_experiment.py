@@ -106,6 +106,11 @@ def test_the_multiskill_experiment_side_by_side_every_arm_started_from_a_walker(
         for policy in (("shared",) if arm == "switched_reward" else ("stand", "walk")):
             # one small update away from the walker, far from a fresh network of seed 0
             assert torch.allclose(_first_layer(run_dir / "checkpoints" / "latest.pt", policy), start, atol=0.02)
+    again = []
+    run_experiment("multiskill", steps=256, seeds=1, results_dir=tmp_path, eval_every=128, eval_episodes=2,
+                   eval_seconds=0.5, echo=again.append, extra_overrides=MULTISKILL_TINY,
+                   initialize_from=[f"walk={walker}"])
+    assert not any("starts from" in line for line in again)  # every trial resumed from its own checkpoint
 
 
 def test_initialize_from_names_a_policy_of_the_arms(tmp_path):

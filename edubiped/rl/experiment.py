@@ -175,9 +175,10 @@ def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="res
     echo(f"experiment {name}: {len(spec['arms'])} arms x {seeds} seeds, {steps:,} env steps each, "
          f"unassisted evaluation every {eval_every:,} steps ({eval_episodes} episodes of {eval_seconds:g} s) "
          f"into {root}/, on {runner.where}")
-    for arm, sources in initial.items():
-        for policy, path in sources.items():
-            echo(f"  {arm}: {('the ' + policy + ' policy') if policy else 'the policy'} starts from {path}")
+    for arm, seed in trials:  # a trial that has a checkpoint resumes from it, whatever --initialize-from says
+        if not (root / arm / f"seed_{seed}" / "checkpoints" / "latest.pt").exists():
+            for policy, path in initial[arm].items():
+                echo(f"  {arm} seed {seed}: {('the ' + policy + ' policy') if policy else 'the policy'} starts from {path}")
 
     def summarise():
         return report.summarise(root, spec, seeds, eval_episodes, eval_seconds, survive_fraction=survive_fraction)
