@@ -141,9 +141,8 @@ def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="res
     def overrides_of(arm, seed):
         return [*spec["arms"][arm], *extra_overrides, f"run.seed={seed}", f"ppo.max_steps={steps}"]
 
+    # every arm's configuration checked before anything trains (a ConfigError; seeds differ only in run.seed)
     arm_configs = {arm: config_module.load_config(spec["config"], overrides_of(arm, 0)) for arm in spec["arms"]}
-    for arm, seed in trials:  # every arm's configuration checked before anything trains (a ConfigError)
-        config_module.load_config(spec["config"], overrides_of(arm, seed))
     initial = initial_checkpoints(arm_configs, initialize_from, results_dir)
     noted = set()  # runs whose resume with their own config was reported
 
