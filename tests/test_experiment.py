@@ -126,3 +126,8 @@ def test_initialize_from_names_a_policy_of_the_arms(tmp_path):
     with pytest.raises(ConfigError, match="give one RUN"):
         initial_checkpoints(single, ["walk=a", "stand=b"], tmp_path)
     assert initial_checkpoints(single, [], tmp_path) == {arm: {} for arm in single}
+    from edubiped.rl.training import train_run
+
+    train_run(load_config("walk", [*MULTISKILL_TINY, "ppo.max_steps=128"]), tmp_path / "w", echo=lambda line: None)
+    latest = tmp_path / "w" / "checkpoints" / "latest.pt"
+    assert initial_checkpoints(single, [str(tmp_path / "w")], tmp_path) == {arm: {"": latest} for arm in single}

@@ -239,8 +239,8 @@ def initial_checkpoints(arm_configs, sources, results_dir="results"):
         if len(sources) > 1 or any("=" in text and not Path(text).exists() for text in sources):
             raise config_module.ConfigError(f"--initialize-from: this experiment's arms train one policy; give one "
                                             f"RUN (a run folder or .pt), not {', '.join(map(repr, sources))}")
-        for text in sources:
-            path = find_checkpoint(text, "latest", results_dir)
+        if sources:
+            path = find_checkpoint(sources[0], "latest", results_dir)
             initial = {arm: {"": path} for arm in arm_configs}
         return initial
     for text in sources:
