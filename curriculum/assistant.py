@@ -58,6 +58,8 @@ class BalanceAssistant:
         self.gains = dict(curriculum.gains)
         self.max_torque, self.max_force = curriculum.max_torque, curriculum.max_force
         self.pitch_share = curriculum.table["pitch_share"]
+        self.weight = model.total_mass() * float(np.linalg.norm(model.tree.gravity))  # m g, N
+        self._support_spring = 10.0  # N/m: over a 30 ms decision the pelvis moves cm, the force < 1 N
         scene.servo_target_rotation[:] = np.eye(3)  # upright, facing +x
         scene.servo_target_velocity[:] = 0.0
         scene.servo_max[:] = (self.max_torque, self.max_force)
@@ -78,7 +80,9 @@ class BalanceAssistant:
         stiffness[:, 2] = s * g["heading_stiffness"]
         stiffness[:, 3] = 0.0  # no spring along the path: the forward force is a damper toward v̂
         stiffness[:, 4] = s * g["lateral_stiffness"]
-        stiffness[:, 5] = 0.0  # no vertical support
+        # Weight support, F_z = s β m g: a constant force made from the servo's vertical spring, its
+        # target F_z / K above the pelvis at each decision (K small, so that it hardly varies within one)
+        stiffness[:, 5] = np.where(on, self._support_spring, 0.0)
         damping[:, 0] = s * g["balance_damping"]
         damping[:, 1] = s * g["balance_damping"] * self.pitch_share
         damping[:, 2] = s * g["heading_damping"]
@@ -87,8 +91,28 @@ class BalanceAssistant:
         damping[:, 5] = 0.0
         scene.servo_target_position[:, 0] = scene.q[:, 0]
         scene.servo_target_position[:, 1] = 0.0
-        scene.servo_target_position[:, 2] = height
+        scene.servo_target_position[:, 2] = height + s * g["weight_support"] * self.weight / self._support_spring
         scene.servo_target_velocity[:, 0] = target_speed
+
+    def help_used(self, scales):
+        """(N,): how much help each agent needed at the last sub-step, in [0, 1], at the scale s (N,)
+        it was helped with:
+
+            u = ½ (min(1, |N| / (s N_max)) + min(1, |F| / (s F_max))),     u = 0 where s = 0
+
+        The servo is a PD, so |N| / s and |F| / s measure how far the biped is from what the help
+        asks (upright, on its path, at the target speed) whatever the lesson: u is 0 when the biped
+        does it by itself and 1 when the first lesson's help would push with all it may. A reward
+        that loses ``help_cost`` · u (``[curriculum] help_cost``) makes leaning on the help cost the
+        same in every lesson, so the policy is taught to need it less before it is taken away (Yuan
+        and Kitani 2020, Residual Force Control, penalise their residual forces for this reason)."""
+        s = np.asarray(scales, dtype=float)
+        wrench = self.scene.servo_wrench
+        torque = np.sqrt((wrench[:, :3] ** 2).sum(axis=1))
+        force = np.sqrt((wrench[:, 3:] ** 2).sum(axis=1))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = 0.5 * (np.minimum(torque / (s * self.max_torque), 1.0) + np.minimum(force / (s * self.max_force), 1.0))
+        return np.where(s > 0.0, np.nan_to_num(u), 0.0)
 
     @property
     def applied(self):

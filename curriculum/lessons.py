@@ -71,6 +71,8 @@ CURRICULUM_KEYS = {
                            "for this long: 0 = none)"),
     "transition_boost": (float, 2.0, _in(1.0, 100.0), "a float in [1, 100] (the help in a transition, as a "
                          "multiple of the lesson's scale, at most 1: withdrawn with the lessons)"),
+    "help_cost": (float, 0.0, _in(0.0, 100.0), "a float in [0, 100] (each decision's reward loses this times the help "
+                  "needed, BalanceAssistant.help_used: 0 = the paper's, help is free)"),
     "balance_stiffness": (float, 2000.0, _in(0.0, 1e5), "N m/rad in [0, 1e5] (pelvis roll and pitch)"),
     "balance_damping": (float, 200.0, _in(0.0, 1e4), "N m s/rad in [0, 1e4]"),
     "pitch_share": (float, 1.0, _in(0.0, 1.0), "a float in [0, 1] (the balancing gains about pitch, as a share "
@@ -81,8 +83,11 @@ CURRICULUM_KEYS = {
     "lateral_damping": (float, 80.0, _in(0.0, 1e4), "N s/m in [0, 1e4]"),
     "propel_damping": (float, 150.0, _in(0.0, 1e4), "N s/m in [0, 1e4] (forward, when slower than the target)"),
     "brake_damping": (float, 150.0, _in(0.0, 1e4), "N s/m in [0, 1e4] (backward, when faster than the target)"),
+    "weight_support": (float, 0.0, _in(0.0, 0.95), "a float in [0, 0.95] (the share of the biped's weight "
+                       "the help lifts at the pelvis at scale 1, a constant upward force: 0 = none)"),
     "max_torque": (float, 1000.0, _in(0.0, 1e4), "N m in [0, 1e4] (bound on the balancing torque)"),
-    "max_force": (float, 300.0, _in(0.0, 1e4), "N in [0, 1e4] (bound on the lateral plus forward force)"),
+    "max_force": (float, 300.0, _in(0.0, 1e4), "N in [0, 1e4] (bound on the whole force: lateral, forward and "
+                  "weight support)"),
 }
 
 #: How the global controller keeps the agents' lessons in step (controllers.py).
@@ -90,7 +95,7 @@ RULES = ("independent", "first", "majority", "mean")
 
 #: The gains of the assistant, in the order ``BalanceAssistant`` reads them.
 GAIN_KEYS = ("balance_stiffness", "balance_damping", "heading_stiffness", "heading_damping",
-             "lateral_stiffness", "lateral_damping", "propel_damping", "brake_damping")
+             "lateral_stiffness", "lateral_damping", "propel_damping", "brake_damping", "weight_support")
 
 
 def key_table():
@@ -148,6 +153,7 @@ class Curriculum:
         self.n = table["episodes_averaged"]
         self.unassisted_share = table["unassisted_share"]
         self.unassisted_help_seconds = table["unassisted_help_seconds"]
+        self.help_cost = table["help_cost"]
         self.gains = {key: table[key] for key in GAIN_KEYS}
         self.max_torque, self.max_force = table["max_torque"], table["max_force"]
 

@@ -310,3 +310,50 @@ def test_pitch_share_scales_the_balancing_gains_about_pitch_only():
     for share, (stiffness, damping) in gains.items():
         assert stiffness[0] == gains[1.0][0][0] and damping[0] == gains[1.0][1][0]  # roll: unchanged
         assert np.isclose(stiffness[1], share * gains[1.0][0][1]) and np.isclose(damping[1], share * gains[1.0][1][1])
+
+
+def test_the_help_cost_takes_the_help_used_from_the_reward_and_the_return():
+    def step(help_cost, v_forward=0.0):
+        env = BipedVecEnv(2, skill="walk", curriculum=Curriculum({"enabled": True, "help_cost": help_cost}))
+        env.reset(seed=0)
+        env.scene.v[1, 3] = v_forward  # agent 1 already moving (body-frame forward velocity)
+        _, reward, _, _, info = env.step(np.zeros((2, 14)))
+        return reward, info, env.assistant.help_used(info["assist_scale"]), info["episode"]["r"]
+
+    free, free_info, used, _ = step(0.0)
+    charged, info, used_charged, returns = step(2.0)
+    assert "help" not in free_info["reward_terms"]
+    assert np.all(used > 0.0) and np.all(used <= 1.0)  # at rest and slower than 1 m/s: pushed forward
+    assert np.allclose(info["reward_terms"]["help"], -2.0 * used_charged)
+    assert np.allclose(charged, free - 2.0 * used_charged, atol=1e-5)  # float32 rewards
+    assert np.allclose(returns, charged, atol=1e-5)  # the first decision: the return is its reward
+    # moving at the target speed, the forward push is not needed: less help used
+    assert step(0.0, v_forward=1.0)[2][1] < used[1]
+
+
+def test_weight_support_lifts_a_share_of_the_weight_scaled_by_the_lesson():
+    off = {key: 0.0 for key in ("balance_stiffness", "balance_damping", "heading_stiffness", "heading_damping",
+                                "lateral_stiffness", "lateral_damping", "propel_damping", "brake_damping")}
+    lifted = {}
+    for scale in (1.0, 0.5):
+        table = dict(off, enabled=True, weight_support=0.4, lessons=[scale, 0.0], milestone_time=3600.0)
+        env = BipedVecEnv(1, skill="walk", curriculum=Curriculum(table))
+        env.reset(seed=0)
+        info = env.step(np.zeros((1, 14)))[-1]
+        lifted[scale] = info["assist_wrench"][0]
+    weight = env.model.total_mass() * 9.81
+    assert lifted[1.0][5] == pytest.approx(0.4 * weight, rel=0.01)  # up, a constant force: the spring hardly moves
+    assert lifted[0.5][5] == pytest.approx(0.2 * weight, rel=0.01)
+    assert np.allclose(lifted[1.0][:5], 0.0, atol=1e-6)  # nothing else
+
+
+def test_with_two_skills_each_agent_pays_its_own_skills_help_cost():
+    curricula = {"walk": Curriculum({"enabled": True, "help_cost": 1.0}),
+                 "stand": Curriculum({"enabled": True, "help_cost": 0.0})}
+    env = BipedVecEnv(2, skills=("walk", "stand"), curriculum=curricula)
+    env.reset(seed=0)
+    env.set_skill([0], "walk")
+    env.set_skill([1], "stand")
+    info = env.step(np.zeros((2, 14)))[-1]
+    assert info["reward_terms"]["help"][0] < 0.0  # walking, pushed toward 1 m/s: charged
+    assert info["reward_terms"]["help"][1] == 0.0  # standing: its curriculum charges nothing

@@ -295,7 +295,8 @@ class BipedVecEnv:
             self._start_random_pushes()
         if self.assistant is not None:  # the servo's targets and gains; the physics applies them every sub-step
             if len(self.skills) == 1:
-                self.assistant.set_forces(self.curriculum.scales(self._steps * self.control_dt), self._target)
+                self._assist_in_force = self.curriculum.scales(self._steps * self.control_dt)
+                self.assistant.set_forces(self._assist_in_force, self._target)
             else:
                 self._assist_by_skill()
         physics.step(self.model, scene, config["physics_dt"], config["decision_period"])
@@ -312,11 +313,14 @@ class BipedVecEnv:
             self._compiled(finish_agents_parallel_kernel, min(threads, self.num_envs), *agents_args)
         n_done = self._compiled(reward_kernel, self._rules_fields, self._out_fields, self._actions, self._target,
                                 self._pose, self._return, self.agent_skill)
+        help_cost = self._charge_help() if self.curriculum is not None else None
         if len(self.curricula) and len(self.skills) > 1:
             self._add_skill_shares()
         terminated, truncated, done = out.fell.copy(), out.truncated.copy(), out.done.copy()
         info = self._info(out.fell.copy(), out.unstable.copy(),
                           dict(zip(self._reward_terms, out.weighted_terms.copy())), out.time.copy())
+        if help_cost is not None:
+            info["reward_terms"]["help"] = -help_cost
         info["episode"] = {"r": self._return.copy(), "l": self._steps.copy()}
         info["_episode"] = done
         if self.curriculum is not None:
@@ -329,6 +333,28 @@ class BipedVecEnv:
             info["_final_obs"] = done.copy()
             self._restart(np.flatnonzero(done))
         return self._obs.copy(), out.reward.astype(np.float32), terminated, truncated, info
+
+    def _charge_help(self):
+        """The curriculum's help cost, taken from this decision's reward and return: ``help_cost`` ·
+        u per agent (u: ``BalanceAssistant.help_used``, of its active skill's assistant). None when
+        no skill's curriculum charges for help."""
+        if len(self.skills) == 1:
+            if self.curriculum.curriculum.help_cost == 0.0:
+                return None
+            cost = self.curriculum.curriculum.help_cost * self.assistant.help_used(self._assist_in_force)
+        else:
+            weights = [self.curricula[name].curriculum.help_cost if name in self.curricula else 0.0
+                       for name in self.skills]
+            if not any(weights):
+                return None
+            cost = np.zeros(self.num_envs)
+            for s, name in enumerate(self.skills):
+                if weights[s]:
+                    mine = self.agent_skill == s
+                    cost[mine] = weights[s] * self.assistants[name].help_used(self._assist_in_force)[mine]
+        self._out.reward[:] -= cost
+        self._return[:] -= cost
+        return cost
 
     def _curriculum_episodes_ended(self, agents):
         """Tell the curriculum how each ended episode went (time alive, distance along +x, return).
@@ -387,6 +413,7 @@ class BipedVecEnv:
         sets the servo of the whole scene, with scale 0 for the agents not in its skill, and its
         agents' rows are kept (numpy over all agents, one call per skill)."""
         scales, scene, merged = self.assist_scales(), self.scene, None
+        self._assist_in_force = scales
         for s, name in enumerate(self.skills):
             assistant = self.assistants.get(name)
             if assistant is None:
