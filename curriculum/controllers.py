@@ -41,6 +41,20 @@ def unassisted_episode(share, agent, episode, seed=0, help_seconds=0.0):
     return True, float(draw[1] * help_seconds)
 
 
+def window_draw(agent, episode, window):
+    """A uniform number in [0, 1) for each (agent, episode, window) (integer arrays of one shape): a
+    hash (splitmix64's finaliser), so that a resumed run draws the same, with no generator state to
+    save, and a decision needs no Python call per agent."""
+    with np.errstate(over="ignore"):
+        x = (np.asarray(agent, np.uint64) * np.uint64(0x9E3779B97F4A7C15)
+             ^ np.asarray(episode, np.uint64) * np.uint64(0xBF58476D1CE4E5B9)
+             ^ np.asarray(window, np.uint64) * np.uint64(0x94D049BB133111EB) ^ np.uint64(0x2545F4914F6CDD1D))
+        x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        x = x ^ (x >> np.uint64(31))
+    return (x >> np.uint64(11)).astype(np.float64) / float(2 ** 53)
+
+
 class AgentCurriculumController:
     """The milestone rule for one agent (a plain object: a few numbers, updated once per episode)."""
 
@@ -121,7 +135,14 @@ class GlobalCurriculumController:
         episode has its lesson's scale until its ``help_until``, then 0."""
         if time is None:
             return np.where(self._help_until > 0.0, self._scales, 0.0)
-        return np.where(np.asarray(time) < self._help_until, self._scales, 0.0)
+        time = np.asarray(time, dtype=float)
+        scales = self._scales
+        window_seconds = self.curriculum.table["help_windows"]
+        if window_seconds > 0.0:  # intermittent help: whole, in a share s of the windows
+            window = np.floor(time / window_seconds).astype(np.int64)
+            on = window_draw(np.arange(len(self.agents)), self._episodes, window) < scales
+            scales = np.where(on, 1.0, 0.0)
+        return np.where(time < self._help_until, scales, 0.0)
 
     def _update_scales(self):
         self._scales = np.array([agent.scale for agent in self.agents])

@@ -67,6 +67,8 @@ CURRICULUM_KEYS = {
                          "without help, drawn per episode; 0 = the paper's: every episode helped)"),
     "unassisted_help_seconds": (float, 0.0, _in(0.0, 3600.0), "seconds in [0, 3600] (an unassisted episode is "
                                 "still helped for a time drawn in [0, this] first: 0 = no help at all)"),
+    "help_windows": (float, 0.0, _in(0.0, 60.0), "seconds in [0, 60] (intermittent help: in windows this long, "
+                     "the whole help with probability s, else none; 0 = the paper's: s times the gains)"),
     "transition_seconds": (float, 0.0, _in(0.0, 60.0), "seconds in [0, 60] (after a skill switch, extra help "
                            "for this long: 0 = none)"),
     "transition_boost": (float, 2.0, _in(1.0, 100.0), "a float in [1, 100] (the help in a transition, as a "

@@ -357,3 +357,18 @@ def test_with_two_skills_each_agent_pays_its_own_skills_help_cost():
     info = env.step(np.zeros((2, 14)))[-1]
     assert info["reward_terms"]["help"][0] < 0.0  # walking, pushed toward 1 m/s: charged
     assert info["reward_terms"]["help"][1] == 0.0  # standing: its curriculum charges nothing
+
+
+def test_intermittent_help_is_whole_in_a_share_of_the_windows_and_drawn_the_same_again():
+    g = controller(64, help_windows=0.5, lessons=[0.3, 0.0], milestone_time=3600.0)
+    times = np.arange(0.0, 20.0, 0.03)
+    seen = np.array([g.scales(np.full(64, t)) for t in times])  # (decisions, agents)
+    assert set(np.unique(seen)) == {0.0, 1.0}  # whole or none
+    assert 0.25 < seen.mean() < 0.35  # in about s = 0.3 of the windows
+    same_window = np.floor(times / 0.5)
+    assert all(np.all(seen[same_window == w] == seen[same_window == w][0]) for w in np.unique(same_window))
+    again = GlobalCurriculumController(g.curriculum, 64)
+    again.load_state_dict(g.state_dict())
+    assert np.array_equal(again.scales(np.full(64, 7.2)), g.scales(np.full(64, 7.2)))
+    last = controller(4, help_windows=0.5, lessons=[0.0])
+    assert np.all(last.scales(np.full(4, 1.0)) == 0.0)  # the last lesson: none
