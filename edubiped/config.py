@@ -123,6 +123,9 @@ ENV_KEYS = {
                          "metres in (0, 2] (the height term charges a pelvis below it; standing: 0.995 m)"),
     "swing_seconds": (float, 0.4, _in(0.0, 5.0, low_open=True),
                       "seconds in (0, 5] (the air time a step should last: the air_time reward term)"),
+    "gait_period": (float, 0.0, _in(0.0, 10.0),
+                    "seconds in [0, 10]: 0 = no gait clock; else the stride period of a clock the agent observes "
+                    "(the observation's gait_clock) and the gait_contact reward term follows"),
     "velocity_window": (int, 10, _in(1, 10_000), "an int in [1, 10000] (physics steps)"),
     "reset_noise": (float, 0.02, _in(0.0, 0.5), "rad and rad/s in [0, 0.5]"),
     "push_force": (float, 0.0, _in(0.0, 5000.0), "newtons in [0, 5000] (0 = no random pushes)"),

@@ -34,6 +34,9 @@ def resolve_config(skill, config=None):
             resolved[key] = check_value("env", key, value)
         except ConfigError as error:
             raise ValueError(str(error)) from None
+    if 0.0 < resolved["gait_period"] <= resolved["swing_seconds"]:
+        raise ValueError(f"env.gait_period = {resolved['gait_period']!r} must be longer than env.swing_seconds = "
+                         f"{resolved['swing_seconds']!r} (each foot swings swing_seconds of every gait_period), or 0")
     resolved["skill"] = skill
     reward = resolved["reward"] or SKILL_DEFAULTS[skill]["reward"]
     if isinstance(reward, str):

@@ -39,7 +39,8 @@ DecisionRules = namedtuple("DecisionRules", [
     "terminate_on_contact",  # bool
     "episode_steps",  # decisions before truncation
     "height_threshold", "episode_seconds",  # m, s: read by the reward terms
-    "swing_seconds",  # s: the air time a step should last (the air_time term)
+    "swing_seconds",  # s: the air time a step should last (the air_time and gait_contact terms)
+    "gait_period",  # s: the gait clock's stride period (0 = no clock, and no gait_clock observed)
     # the skills' reward compositions (rewards.skill_weight_tables): the union of their terms
     # (positions in TERMS), and per skill the union rows of its terms, their weights, their count
     "term_positions", "skill_term_rows", "skill_term_weights", "skill_term_counts",
@@ -230,7 +231,7 @@ def reward_kernel(rules_fields, out_fields, actions, target, pose, episode_retur
         torso_up=pose[:, POSE.torso_up], pelvis_forward=pose[:, POSE.pelvis_forward],
         pelvis_height=pose[:, POSE.pelvis_position + 2], pelvis_lateral=pose[:, POSE.pelvis_position + 1],
         feet_contact=out.feet_contact, touchdown_alternates=out.touchdown_alternates,
-        touchdown_air_time=out.touchdown_air_time, swing_seconds=rules.swing_seconds,
+        touchdown_air_time=out.touchdown_air_time, swing_seconds=rules.swing_seconds, gait_period=rules.gait_period,
         hip_pitch_velocity=out.hip_pitch_velocity, actions=actions, time_alive=out.time,
         terminated=out.fell, height_threshold=rules.height_threshold, episode_seconds=rules.episode_seconds)
     reward, weighted = out.reward, out.weighted_terms

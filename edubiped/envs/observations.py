@@ -11,6 +11,7 @@ import numpy as np
 from numba import njit
 
 from edubiped.biped import BODY_NAMES, N_ACTUATED
+from edubiped.envs.rewards import gait_phase
 from physics.compile import no_refcount_jit
 from physics.dynamics import forward_kinematics_kernel, make_data
 from physics.spatial import velocity_at_point
@@ -46,6 +47,18 @@ OBSERVATION_LAYOUT = [
      "pelvis first", "-", "1"),
 ]
 OBSERVATION_SIZE = sum(size for _, size, _, _, _ in OBSERVATION_LAYOUT)
+#: The one optional part, after the others: only with a gait clock (``env.gait_period`` > 0), so that
+#: policies trained without one keep their observation. The phase φ = t / P mod 1 (t the time alive,
+#: P the period) is what the ``gait_contact`` reward term reads: the left foot swings for φ in
+#: [0, swing_seconds / P), the right foot half a period later.
+CLOCK_PART = ("gait_clock", 2, "sin and cos of the gait clock's phase 2π t / gait_period (only with "
+              "env.gait_period > 0)", "-", "1")
+CLOCK_AT = OBSERVATION_SIZE  # where the clock's sin and cos lie, when there is one
+
+
+def observation_size(gait_period):
+    """The observation's length: ``OBSERVATION_SIZE``, and 2 more with a gait clock (period > 0 s)."""
+    return OBSERVATION_SIZE + (CLOCK_PART[1] if gait_period > 0.0 else 0)
 
 
 def _slices(layout):
@@ -65,8 +78,9 @@ AT = namedtuple("ObservationStart", list(OBSERVATION_SLICES))(*(part.start for p
 def observation_table():
     """The observation layout as a Markdown table (docs/environment.md holds a copy; a test checks)."""
     rows = ["| index | name | meaning | frame | units |", "|---|---|---|---|---|"]
-    for name, size, meaning, frame, units in OBSERVATION_LAYOUT:
-        start = OBSERVATION_SLICES[name].start
+    starts = dict(OBSERVATION_SLICES, gait_clock=slice(CLOCK_AT, CLOCK_AT + CLOCK_PART[1]))
+    for name, size, meaning, frame, units in OBSERVATION_LAYOUT + [CLOCK_PART]:
+        start = starts[name].start
         index = f"{start}" if size == 1 else f"{start}-{start + size - 1}"
         rows.append(f"| {index} | {name} | {meaning} | {frame} | {units} |")
     return "\n".join(rows)
@@ -172,6 +186,10 @@ def _observe_agent(tree, workspace, q, v, body_contact, rules, history, steps, t
     out[AT.target_velocity] = target
     for j in range(rules.bodies.shape[0]):
         out[AT.ground_contact + j] = body_contact[rules.bodies[j]]
+    if rules.gait_period > 0.0:
+        angle = 2.0 * math.pi * gait_phase(steps * rules.control_dt, rules.gait_period)
+        out[CLOCK_AT] = math.sin(angle)
+        out[CLOCK_AT + 1] = math.cos(angle)
     return average_x, average_y
 
 

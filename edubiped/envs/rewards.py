@@ -46,7 +46,8 @@ class RewardState(NamedTuple):
     terminated: np.ndarray  # (N,) bool: ended early this step (fell)
     height_threshold: float  # m: the pelvis height under which the height penalty starts
     episode_seconds: float  # s: the time limit, to scale the time-alive bonus
-    swing_seconds: float  # s: the air time a step should last (air_time)
+    swing_seconds: float  # s: the air time a step should last (air_time, gait_contact)
+    gait_period: float  # s: the gait clock's stride period (gait_contact; 0 = no clock)
 
 
 def standing_state(n, **fields):
@@ -62,7 +63,7 @@ def standing_state(n, **fields):
         feet_contact=np.ones((n, 2), bool), touchdown_alternates=np.zeros(n, bool),
         touchdown_air_time=np.zeros((n, 2)), hip_pitch_velocity=np.zeros((n, 2)), actions=np.zeros((n, 14)),
         time_alive=np.zeros(n), terminated=np.zeros(n, bool), height_threshold=0.8, episode_seconds=30.0,
-        swing_seconds=0.4)
+        swing_seconds=0.4, gait_period=0.0)
     unknown = set(fields) - set(state)
     if unknown:
         raise ValueError(f"unknown RewardState field(s) {sorted(unknown)}; valid: {', '.join(RewardState._fields)}")
@@ -136,6 +137,29 @@ def air_time(s, k):
 def flight(s, k):
     """-1 while both feet are off the ground: walking has no flight phase (running and hopping do)."""
     return -1.0 if not s.feet_contact[k, 0] and not s.feet_contact[k, 1] else 0.0
+
+
+@njit(cache=True, inline="always")
+def gait_phase(time_alive, gait_period):
+    """φ = t / P mod 1: where in its stride of P s (gait_period) the gait clock is after t s alive."""
+    return (time_alive / gait_period) % 1.0
+
+
+@reward_term
+def gait_contact(s, k):
+    """Σ_feet ±½: +½ for a foot whose contact is the clock's (the left swings for φ < t_s / P, the right
+    half a stride later, else stands), -½ for one that is not; 0 without a clock (P = 0). The periodic
+    reward of Siekmann et al. 2021 ("Sim-to-Real Learning of All Common Bipedal Gaits via Periodic
+    Reward Composition") in its simplest, binary form: it sets the cadence to 1 / P strides a second."""
+    if s.gait_period <= 0.0:
+        return 0.0
+    phase = gait_phase(s.time_alive[k], s.gait_period)
+    swing_share = s.swing_seconds / s.gait_period
+    total = 0.0
+    for side in range(2):
+        swings = (phase + 0.5 * side) % 1.0 < swing_share
+        total += 0.5 if s.feet_contact[k, side] != swings else -0.5
+    return total
 
 
 @reward_term

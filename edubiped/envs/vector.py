@@ -26,7 +26,7 @@ from edubiped.envs.kernels import (
     DecisionOutput, DecisionRules, begin_decision_kernel, finish_agents_kernel, finish_agents_parallel_kernel,
     restart_kernel, reward_kernel,
 )
-from edubiped.envs.observations import OBSERVATION_SIZE, OBSERVATION_SLICES, POSE, POSE_SIZE, POSE_SLICES
+from edubiped.envs.observations import OBSERVATION_SLICES, POSE, POSE_SIZE, POSE_SLICES, observation_size
 from edubiped.envs.skills import PER_SKILL_ENV_KEYS, check_skill
 from physics.compile import entry_point
 
@@ -86,7 +86,8 @@ class BipedVecEnv:
         self.agent_skill = np.full(int(num_agents), skills.index(self.skill), np.int64)  # index into skills
         self._set_skill_configs(skill_configs)  # also sets the kernels' rules and outputs
         self.control_dt = self._rules.control_dt
-        self.single_observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (OBSERVATION_SIZE,), np.float32)
+        self.observation_size = observation_size(config["gait_period"])  # fixed for the env's life
+        self.single_observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (self.observation_size,), np.float32)
         self.single_action_space = gymnasium.spaces.Box(-1.0, 1.0, (self.model.nu,), np.float32)
         self.observation_space = gymnasium.vector.utils.batch_space(self.single_observation_space, self.num_envs)
         self.action_space = gymnasium.vector.utils.batch_space(self.single_action_space, self.num_envs)
@@ -101,7 +102,7 @@ class BipedVecEnv:
         self._foot_air_time = np.zeros((n, 2))  # s each foot has been off the ground
         self._push_left = np.zeros(n)
         self._next_push = np.zeros(n)
-        self._obs = np.zeros((n, OBSERVATION_SIZE), np.float32)
+        self._obs = np.zeros((n, self.observation_size), np.float32)
         self._pose = np.zeros((n, POSE_SIZE))
         self._actions = np.zeros((n, self.model.nu))  # this decision's actions, clipped to [-1, 1]
         self._push_due = np.zeros(n, bool)
@@ -169,6 +170,9 @@ class BipedVecEnv:
             if differing:
                 raise ValueError(f"skills {names[0]!r} and {name!r} differ in {differing}; the skills of one env "
                                  f"share every [env] key but {', '.join(PER_SKILL_ENV_KEYS)}")
+        if hasattr(self, "observation_size") and observation_size(first["gait_period"]) != self.observation_size:
+            raise ValueError(f"env.gait_period = {first['gait_period']!r} would change the observation's size "
+                             f"({self.observation_size}); make a new env to turn the gait clock on or off")
         self._skill_configs = dict(configs)
         config = first
         self._entry_points = {}  # kernel -> compiled function (see _compiled); new rules, new types maybe
@@ -191,6 +195,7 @@ class BipedVecEnv:
             min_torso_up=np.array([math.cos(math.radians(each["termination_angle"])) for each in per_skill]),
             terminate_on_contact=config["terminate_on_contact"], episode_steps=config["episode_steps"],
             height_threshold=float(config["height_threshold"]), swing_seconds=float(config["swing_seconds"]),
+            gait_period=float(config["gait_period"]),
             episode_seconds=config["episode_steps"] * control_dt,
             term_positions=term_positions, skill_term_rows=term_rows, skill_term_weights=term_weights,
             skill_term_counts=term_counts)

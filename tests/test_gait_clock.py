@@ -1,0 +1,67 @@
+"""The gait clock (env.gait_period): the observation's gait_clock part, the gait_contact reward
+term, its mirror image, and the checks on the configuration."""
+import math
+
+import numpy as np
+import pytest
+
+from edubiped.envs import OBSERVATION_SIZE, BipedVecEnv, rewards
+from edubiped.envs.observations import CLOCK_AT
+from edubiped.rl.symmetry import observation_mirror
+
+
+def _contact(phase, left, right, period=1.0, swing=0.4):
+    """gait_contact for one agent at ``phase`` of a stride of ``period`` s with the feet down as given."""
+    state = rewards.standing_state(1, time_alive=np.array([phase * period]), feet_contact=np.array([[left, right]]),
+                                   gait_period=period, swing_seconds=swing)
+    return rewards.gait_contact(state, 0)
+
+
+def test_gait_contact_pays_for_the_feet_the_clock_asks_for():
+    # phase 0.1: the left foot swings (0.1 < 0.4 / 1.0), the right stands
+    assert _contact(0.1, left=False, right=True) == 1.0
+    assert _contact(0.1, left=True, right=True) == 0.0  # the left should be up
+    assert _contact(0.1, left=True, right=False) == -1.0  # both wrong
+    # phase 0.45: double support; phase 0.7: the right foot swings (0.7 - 0.5 < 0.4)
+    assert _contact(0.45, left=True, right=True) == 1.0
+    assert _contact(0.7, left=True, right=False) == 1.0
+    assert _contact(0.95, left=True, right=True) == 1.0
+    # the same phase a whole number of strides later, and a longer stride scaling the same way
+    assert _contact(3.1, left=False, right=True) == 1.0
+    assert _contact(0.1, left=False, right=True, period=2.0, swing=0.8) == 1.0
+    # no clock, no term
+    assert rewards.gait_contact(rewards.standing_state(1, feet_contact=np.array([[False, True]])), 0) == 0.0
+
+
+def test_the_clock_is_observed_only_when_there_is_one():
+    assert BipedVecEnv(2).observation_size == OBSERVATION_SIZE
+    env = BipedVecEnv(2, config={"gait_period": 1.2, "reward": dict(rewards.WALK, gait_contact=1.0)})
+    assert env.observation_size == OBSERVATION_SIZE + 2 == env.single_observation_space.shape[0]
+    obs, _ = env.reset(seed=0)
+    assert obs[:, CLOCK_AT:].tolist() == [[0.0, 1.0]] * 2  # phase 0 at the start
+    for step in range(1, 8):
+        obs, _, _, _, info = env.step(np.zeros((2, 14)))
+        angle = 2 * math.pi * step * env.control_dt / 1.2
+        assert obs[0, CLOCK_AT:] == pytest.approx([math.sin(angle), math.cos(angle)], abs=1e-6)
+    assert "gait_contact" in info["reward_terms"]
+
+
+def test_the_mirror_image_of_the_clock_is_half_a_stride_on():
+    perm, sign = observation_mirror(gait_clock=True)
+    plain_perm, plain_sign = observation_mirror()
+    assert len(perm) == OBSERVATION_SIZE + 2
+    assert (perm[:OBSERVATION_SIZE] == plain_perm).all() and (sign[:OBSERVATION_SIZE] == plain_sign).all()
+    angle = 2 * math.pi * 0.3
+    clock = np.array([math.sin(angle), math.cos(angle)])
+    half_on = np.array([math.sin(angle + math.pi), math.cos(angle + math.pi)])
+    assert (sign[CLOCK_AT:] * clock[perm[CLOCK_AT:] - CLOCK_AT]) == pytest.approx(half_on)
+
+
+def test_a_clock_shorter_than_a_swing_or_switched_on_later_is_refused():
+    with pytest.raises(ValueError, match="gait_period = 0.3 must be longer than env.swing_seconds"):
+        BipedVecEnv(1, config={"gait_period": 0.3})
+    with pytest.raises(ValueError, match="gait_period"):
+        BipedVecEnv(1, config={"gait_period": -1.0})
+    env = BipedVecEnv(1)
+    with pytest.raises(ValueError, match="change the observation's size"):
+        env.config = dict(env.config, gait_period=1.0)
