@@ -11,7 +11,10 @@ Per agent, with s its assistance scale (``lessons.Curriculum.scale``) and the ga
     forward force      F_x = s D_p (v̂ - ẋ⁺)  when slower than the target v̂ (propelling),
                        F_x = s D_r (v̂ - ẋ⁺)  when faster (braking; standing has v̂ = 0)
 
-with |N| <= max_torque and |F| <= max_force. These are the physics' *body servo* on the pelvis
+with |N| <= max_torque and |F| <= max_force. With a dead zone θ₀ (``balance_dead_zone``) the
+balancing torque is a safety net instead: none while the pelvis' up axis is within θ₀ of vertical,
+and beyond it the same spring and damper toward the nearest pose at θ₀ (the error e is the tilt
+less θ₀), so that the policy keeps its own balance and the help only stops a fall. These are the physics' *body servo* on the pelvis
 (``physics.simulate.body_servo``): a stable PD evaluated at every physics sub-step, implicit in the
 end-of-step velocity, never a force held over a whole decision (which blew a simulation up, measured
 in the anchors). The assistant only sets the servo's targets and gains before each decision; which
@@ -26,13 +29,40 @@ import numpy as np
 from physics.model import FREE
 
 
+def root_rotation(q):
+    """(N, 3, 3) world-from-root rotations from the unit quaternions (w, x, y, z) at q[:, 3:7]."""
+    w, x, y, z = q[:, 3], q[:, 4], q[:, 5], q[:, 6]
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1)], axis=1)
+
+
+def safety_net_targets(R, dead_zone):
+    """The dead zone's targets: (R_target (N, 3, 3), outside (N,) bool) for world-from-pelvis R and
+    dead zone θ₀ (rad). Where the up axis u = R ẑ tilts by θ = acos(u_z) > θ₀, R_target = R_c R,
+    R_c the rotation by θ - θ₀ about (u × ẑ) / |u × ẑ| (Rodrigues), which brings u back to θ₀;
+    within the zone R_target = R (no error)."""
+    up = R[:, :, 2]
+    tilt = np.arccos(np.clip(up[:, 2], -1.0, 1.0))
+    axis = np.stack([up[:, 1], -up[:, 0], np.zeros(len(up))], axis=1)  # u × ẑ
+    norm = np.linalg.norm(axis, axis=1)
+    outside = (tilt > dead_zone) & (norm > 1e-12)
+    axis = axis / np.where(norm > 1e-12, norm, 1.0)[:, None]
+    angle = np.where(outside, tilt - dead_zone, 0.0)
+    K = np.zeros((len(up), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -axis[:, 2], axis[:, 1], -axis[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = axis[:, 2], -axis[:, 1], axis[:, 0]
+    sin, cos = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
+    R_c = np.eye(3) + sin * K + (1.0 - cos) * (K @ K)
+    return R_c @ R, outside
+
+
 def root_heading_and_velocity(q, v):
     """Per agent: the root's world forward velocity ẋ (m/s) and height z (m), from q (N, nq) with
     the root's quaternion at 3:7 and v (N, nv) with its body-frame linear velocity at 3:6:
     ẋ = row 0 of R(quat) · v_lin."""
-    w, x, y, z = q[:, 3], q[:, 4], q[:, 5], q[:, 6]
-    row0 = np.stack([1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)], axis=1)
-    return np.einsum("ij,ij->i", row0, v[:, 3:6]), q[:, 2]
+    return np.einsum("ij,ij->i", root_rotation(q)[:, 0], v[:, 3:6]), q[:, 2]
 
 
 class BalanceAssistant:
@@ -58,6 +88,7 @@ class BalanceAssistant:
         self.gains = dict(curriculum.gains)
         self.max_torque, self.max_force = curriculum.max_torque, curriculum.max_force
         self.pitch_share = curriculum.table["pitch_share"]
+        self.dead_zone = np.radians(curriculum.table["balance_dead_zone"])
         self.weight = model.total_mass() * float(np.linalg.norm(model.tree.gravity))  # m g, N
         self._support_spring = 10.0  # N/m: over a 30 ms decision the pelvis moves cm, the force < 1 N
         scene.servo_target_rotation[:] = np.eye(3)  # upright, facing +x
@@ -75,16 +106,20 @@ class BalanceAssistant:
         forward_speed, height = root_heading_and_velocity(scene.q, scene.v)
         slower = forward_speed < target_speed
         stiffness, damping = scene.servo_stiffness, scene.servo_damping
-        stiffness[:, 0] = s * g["balance_stiffness"]  # about x, the path: roll
-        stiffness[:, 1] = s * g["balance_stiffness"] * self.pitch_share  # about y: pitch
+        balancing = s
+        if self.dead_zone > 0.0:  # the safety net: toward the zone's edge, and only from outside it
+            scene.servo_target_rotation[:], outside = safety_net_targets(root_rotation(scene.q), self.dead_zone)
+            balancing = np.where(outside, s, 0.0)
+        stiffness[:, 0] = balancing * g["balance_stiffness"]  # about x, the path: roll
+        stiffness[:, 1] = balancing * g["balance_stiffness"] * self.pitch_share  # about y: pitch
         stiffness[:, 2] = s * g["heading_stiffness"]
         stiffness[:, 3] = 0.0  # no spring along the path: the forward force is a damper toward v̂
         stiffness[:, 4] = s * g["lateral_stiffness"]
         # Weight support, F_z = s β m g: a constant force made from the servo's vertical spring, its
         # target F_z / K above the pelvis at each decision (K small, so that it hardly varies within one)
         stiffness[:, 5] = np.where(on, self._support_spring, 0.0)
-        damping[:, 0] = s * g["balance_damping"]
-        damping[:, 1] = s * g["balance_damping"] * self.pitch_share
+        damping[:, 0] = balancing * g["balance_damping"]
+        damping[:, 1] = balancing * g["balance_damping"] * self.pitch_share
         damping[:, 2] = s * g["heading_damping"]
         damping[:, 3] = s * np.where(slower, g["propel_damping"], g["brake_damping"])
         damping[:, 4] = s * g["lateral_damping"]

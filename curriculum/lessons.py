@@ -77,6 +77,9 @@ CURRICULUM_KEYS = {
                   "needed, BalanceAssistant.help_used: 0 = the paper's, help is free)"),
     "balance_stiffness": (float, 2000.0, _in(0.0, 1e5), "N m/rad in [0, 1e5] (pelvis roll and pitch)"),
     "balance_damping": (float, 200.0, _in(0.0, 1e4), "N m s/rad in [0, 1e4]"),
+    "balance_dead_zone": (float, 0.0, _in(0.0, 90.0), "degrees in [0, 90] (a safety net: no balancing torque "
+                          "while the pelvis tilts less than this, toward this tilt beyond it; 0 = the paper's: "
+                          "toward upright from any tilt)"),
     "pitch_share": (float, 1.0, _in(0.0, 1.0), "a float in [0, 1] (the balancing gains about pitch, as a share "
                     "of those about roll; 0: the policy keeps its own sagittal balance)"),
     "heading_stiffness": (float, 200.0, _in(0.0, 1e5), "N m/rad in [0, 1e5] (pelvis yaw toward +x; 0 = off)"),
@@ -130,6 +133,9 @@ def check_table(table):
         if check is not None and not check(value):
             raise CurriculumError(f"curriculum.{key} = {value!r} is out of range; valid: {valid}")
         resolved[key] = list(value) if key == "lessons" else value
+    if resolved["balance_dead_zone"] > 0.0 and resolved["heading_stiffness"] > 0.0:
+        raise CurriculumError(f"curriculum.balance_dead_zone = {resolved['balance_dead_zone']!r} needs "
+                              "curriculum.heading_stiffness = 0 (the safety net catches tilts, it holds no heading)")
     return resolved
 
 

@@ -103,7 +103,29 @@ def load_candidate(skill, source, checkpoint="latest", results_dir="results"):
         if skill not in policies:
             raise CheckpointError(f"{path} holds no {skill!r} policy; it holds {', '.join(policies)}")
         trained = policies[skill]
-    return lambda obs: trained.act(obs, deterministic=True)
+    return _Deterministic(trained)
+
+
+class _Deterministic:
+    """A trained policy's mean as a callable, with its ``metadata`` (what env it needs)."""
+
+    def __init__(self, trained):
+        self._trained, self.metadata = trained, trained.metadata
+
+    def __call__(self, obs):
+        return self._trained.act(obs, deterministic=True)
+
+
+def gait_period(policies):
+    """The gait clock (env.gait_period, s; 0 = none) that ``policies`` {skill: callable} were trained
+    with, read from their ``metadata``: the env they run in must observe the same clock. ValueError
+    in one line if they differ (their observations differ in size)."""
+    periods = {skill: float(((getattr(policy, "metadata", None) or {}).get("config") or {}).get("env", {})
+                            .get("gait_period", 0.0)) for skill, policy in policies.items()}
+    if len(set(periods.values())) > 1:
+        raise ValueError(f"the policies were trained with different gait clocks (env.gait_period {periods}); "
+                         "valid: policies of one run, or of runs with the same gait_period")
+    return next(iter(periods.values()), 0.0)
 
 
 def load_switching():
@@ -120,13 +142,15 @@ SWITCHING_SECONDS = 60.0
 GAIT = {"pelvis_height_ratio": 0.9, "flight_fraction": 0.05, "strides_per_second": (0.7, 1.3)}
 
 
-def _episodes(skill, policy, seeds, seconds, first_seed=0, gait=False, push=None, switch_every=None):
+def _episodes(skill, policy, seeds, seconds, first_seed=0, gait=False, push=None, switch_every=None,
+              clock_period=0.0):
     """``seeds`` deterministic episodes at once (agent i seeded with first_seed + i, as
     ``BipedVecEnv.reset`` does) of at most ``seconds``: per episode (fell, time alive s, forward
     speed m/s, mean |horizontal velocity| m/s, |y| at the end m, switches), and the gait figures if
     asked. ``push``: {force N, duration s, every s}, a push on the pelvis in a random horizontal
     direction at every multiple of ``every``. ``switch_every`` (low, high) s: stand and walk switch
-    (``skill`` first) after waits drawn uniformly from it, the target 0 or WALK_SPEED with them."""
+    (``skill`` first) after waits drawn uniformly from it, the target 0 or WALK_SPEED with them.
+    ``clock_period``: the env's gait_period (the policy's, ``gait_period``)."""
     from edubiped.biped.gait import GaitRecorder
     from edubiped.envs import BipedVecEnv
     from edubiped.envs.config import resolve_config
@@ -135,7 +159,7 @@ def _episodes(skill, policy, seeds, seconds, first_seed=0, gait=False, push=None
     dt = defaults["physics_dt"] * defaults["decision_period"]
     steps = round(seconds / dt)
     skills = (skill,) if switch_every is None else (skill,) + tuple(s for s in ("walk", "stand") if s != skill)
-    env = BipedVecEnv(seeds, skill=skill, skills=skills, config={"episode_steps": steps})
+    env = BipedVecEnv(seeds, skill=skill, skills=skills, config={"episode_steps": steps, "gait_period": clock_period})
     obs, info = env.reset(seed=first_seed)
     start = info["pelvis_position"].copy()
     recorder = GaitRecorder(env) if gait else None
@@ -187,9 +211,11 @@ def acceptance(seeds=10, seconds=20.0, first_seed=0, policies=None, switching_se
     ``switching_seconds`` defaults to SWITCHING_SECONDS (60 s)."""
     if policies is None:
         policies = {skill: load(skill) for skill in available()}
+    clock_period = gait_period(policies)
     report = {}
     if "walk" in policies:
-        episodes, gait = _episodes("walk", policies["walk"], seeds, seconds, first_seed, gait=True)
+        episodes, gait = _episodes("walk", policies["walk"], seeds, seconds, first_seed, gait=True,
+                                   clock_period=clock_period)
         row = _summary(episodes, seeds, seconds)
         row["gait"] = gait
         low, high = GAIT["strides_per_second"]
@@ -205,7 +231,8 @@ def acceptance(seeds=10, seconds=20.0, first_seed=0, policies=None, switching_se
         report["walk"] = row
     if "stand" in policies:
         for name, push in (("stand", None), ("stand_pushed", PUSH)):
-            episodes, _ = _episodes("stand", policies["stand"], seeds, seconds, first_seed, push=push)
+            episodes, _ = _episodes("stand", policies["stand"], seeds, seconds, first_seed, push=push,
+                                     clock_period=clock_period)
             row = _summary(episodes, seeds, seconds)
             if push is None:
                 row["checks"] = {f"survive {seeds} of {seeds}": row["survived"] == seeds,
@@ -219,7 +246,8 @@ def acceptance(seeds=10, seconds=20.0, first_seed=0, policies=None, switching_se
     if "stand" in policies and "walk" in policies:
         span = SWITCHING_SECONDS if switching_seconds is None else switching_seconds
         controller = SwitchingController({"stand": policies["stand"], "walk": policies["walk"]})
-        episodes, _ = _episodes("walk", controller, seeds, span, first_seed, switch_every=SWITCH_EVERY)
+        episodes, _ = _episodes("walk", controller, seeds, span, first_seed, switch_every=SWITCH_EVERY,
+                                 clock_period=clock_period)
         row = _summary(episodes, seeds, span)
         row["switches"] = int(np.sum(episodes["switches"]))
         need = math.ceil(0.9 * seeds)

@@ -124,14 +124,14 @@ def model():
     return biped.build()
 
 
-def assisted_scene(model, q_changes=None, v_changes=None, target=1.0, scale=1.0):
+def assisted_scene(model, q_changes=None, v_changes=None, target=1.0, scale=1.0, table=None):
     scene = physics.make_scene(model, 1)
     scene.q[0] = biped.ready_stance(model)
     for index, value in (q_changes or {}).items():
         scene.q[0, index] = value
     for index, value in (v_changes or {}).items():
         scene.v[0, index] = value
-    assistant = BalanceAssistant(model, scene, Curriculum({"enabled": True}))
+    assistant = BalanceAssistant(model, scene, Curriculum({"enabled": True, **(table or {})}))
     assistant.set_forces(np.array([scale]), np.array([target]))
     physics.step(model, scene, 0.005, 1)
     return assistant.applied[0]  # world torque (3), force (3)
@@ -146,6 +146,26 @@ def test_the_forces_point_the_right_way_on_the_biped(model):
     assert assisted_scene(model, v_changes={3: 2.0}, target=1.0)[3] < 0.0  # faster: braked
     assert assisted_scene(model, v_changes={3: 0.5}, target=0.0)[3] < 0.0  # standing: brought to rest
     assert np.linalg.norm(assisted_scene(model, {1: 0.3}, scale=0.0)) == 0.0  # the last lesson: nothing
+
+
+def test_the_safety_net_lets_small_tilts_be_and_catches_large_ones(model):
+    from curriculum.assistant import root_rotation, safety_net_targets
+
+    net = {"balance_dead_zone": 10.0, "heading_stiffness": 0.0}
+    for tilt_degrees, caught in ((5.0, False), (20.0, True)):
+        tilt = np.radians(tilt_degrees)  # rolled toward +y (left), as in the test above
+        wrench = assisted_scene(model, {3: np.cos(-tilt / 2), 4: np.sin(-tilt / 2)}, table=net)
+        assert (wrench[0] > 0.0) if caught else np.allclose(wrench[:3], 0.0), (tilt_degrees, wrench)
+    # the target is the nearest pose at the zone's edge: 20 degrees of pitch brought back to 10
+    q = np.zeros((2, 7))
+    q[:, 3:7] = [[np.cos(np.radians(10.0)), 0.0, np.sin(np.radians(10.0)), 0.0], [1.0, 0.0, 0.0, 0.0]]
+    R = root_rotation(q)
+    target, outside = safety_net_targets(R, np.radians(10.0))
+    assert outside.tolist() == [True, False]
+    assert np.degrees(np.arccos(target[0, 2, 2])) == pytest.approx(10.0)
+    assert np.allclose(target[1], R[1]) and np.allclose(target[0] @ target[0].T, np.eye(3))
+    with pytest.raises(CurriculumError, match="heading_stiffness = 0"):
+        Curriculum({"balance_dead_zone": 10.0})
 
 
 def test_the_assistant_is_bounded_and_per_substep(model):

@@ -65,3 +65,18 @@ def test_a_clock_shorter_than_a_swing_or_switched_on_later_is_refused():
     env = BipedVecEnv(1)
     with pytest.raises(ValueError, match="change the observation's size"):
         env.config = dict(env.config, gait_period=1.0)
+
+
+def test_the_acceptance_runs_a_policy_in_the_clock_it_was_trained_with():
+    from types import SimpleNamespace
+
+    from edubiped import pretrained
+
+    def trained_with(period):
+        return SimpleNamespace(metadata={"config": {"env": {"gait_period": period}}})
+
+    assert pretrained.gait_period({"walk": trained_with(1.0), "stand": trained_with(1.0)}) == 1.0
+    assert pretrained.gait_period({"walk": SimpleNamespace(metadata={"config": {"env": {}}})}) == 0.0
+    assert pretrained.gait_period({"walk": lambda obs: obs}) == 0.0  # a bare callable: no clock
+    with pytest.raises(ValueError, match="different gait clocks"):
+        pretrained.gait_period({"walk": trained_with(1.0), "stand": trained_with(0.0)})
