@@ -247,9 +247,10 @@ PAPER_WALK = {"velocity": 1.0, "upright": 1.0, "forward": 0.5, "phase_bonus": 0.
 #: The walk skill's reward: the paper's with a gait. Its phase bonus pays per touchdown, so a
 #: shuffle earns most; in its place the air time pays steps of swing_seconds and more and costs
 #: shorter ones, the flight term keeps a foot down, and the deviation weighs more (measured in
-#: docs/results.md: at 3M steps 2.2 strides per second per foot instead of 6.4).
+#: docs/results.md: at 3M steps 2.2 strides per second per foot instead of 6.4). ``gait_contact``
+#: is 0 without a gait clock (env.gait_period = 0, the default); with one the walk follows it.
 WALK = {**{name: weight for name, weight in PAPER_WALK.items() if name != "phase_bonus"},
-        "deviation": 0.5, "air_time": 2.0, "flight": 1.0}
+        "deviation": 0.5, "air_time": 2.0, "flight": 1.0, "gait_contact": 1.0}
 #: The stand policy's reward (paper listing, section 5.2.2).
 STAND = {"upright": 1.0, "forward": 0.5, "time_alive": 1.0, "velocity": 1.0, "effort": 0.05,
          "height": 1.0, "termination": 1.0}
