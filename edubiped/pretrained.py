@@ -116,16 +116,11 @@ class _Deterministic:
         return self._trained.act(obs, deterministic=True)
 
 
-def gait_period(policies):
-    """The gait clock (env.gait_period, s; 0 = none) that ``policies`` {skill: callable} were trained
-    with, read from their ``metadata``: the env they run in must observe the same clock. ValueError
-    in one line if they differ (their observations differ in size)."""
-    periods = {skill: float(((getattr(policy, "metadata", None) or {}).get("config") or {}).get("env", {})
-                            .get("gait_period", 0.0)) for skill, policy in policies.items()}
-    if len(set(periods.values())) > 1:
-        raise ValueError(f"the policies were trained with different gait clocks (env.gait_period {periods}); "
-                         "valid: policies of one run, or of runs with the same gait_period")
-    return next(iter(periods.values()), 0.0)
+def gait_period(policy):
+    """The gait clock (env.gait_period, s; 0 = none) that ``policy`` was trained with, read from its
+    ``metadata`` (a bare callable has none): the env it runs in must observe the same clock."""
+    config = (getattr(policy, "metadata", None) or {}).get("config") or {}
+    return float((config.get("env") or {}).get("gait_period", 0.0))
 
 
 def load_switching():
@@ -211,11 +206,10 @@ def acceptance(seeds=10, seconds=20.0, first_seed=0, policies=None, switching_se
     ``switching_seconds`` defaults to SWITCHING_SECONDS (60 s)."""
     if policies is None:
         policies = {skill: load(skill) for skill in available()}
-    clock_period = gait_period(policies)
     report = {}
     if "walk" in policies:
         episodes, gait = _episodes("walk", policies["walk"], seeds, seconds, first_seed, gait=True,
-                                   clock_period=clock_period)
+                                   clock_period=gait_period(policies["walk"]))
         row = _summary(episodes, seeds, seconds)
         row["gait"] = gait
         low, high = GAIT["strides_per_second"]
@@ -232,7 +226,7 @@ def acceptance(seeds=10, seconds=20.0, first_seed=0, policies=None, switching_se
     if "stand" in policies:
         for name, push in (("stand", None), ("stand_pushed", PUSH)):
             episodes, _ = _episodes("stand", policies["stand"], seeds, seconds, first_seed, push=push,
-                                     clock_period=clock_period)
+                                     clock_period=gait_period(policies["stand"]))
             row = _summary(episodes, seeds, seconds)
             if push is None:
                 row["checks"] = {f"survive {seeds} of {seeds}": row["survived"] == seeds,
@@ -243,11 +237,16 @@ def acceptance(seeds=10, seconds=20.0, first_seed=0, policies=None, switching_se
                 row["checks"] = {f"survive {need} of {seeds} under {push['force']:g} N pushes for {push['duration']:g} s "
                                  f"every {push['every']:g} s": row["survived"] >= need}
             report[name] = row
-    if "stand" in policies and "walk" in policies:
+    clocks = {skill: gait_period(policies[skill]) for skill in ("stand", "walk") if skill in policies}
+    if len(clocks) == 2 and clocks["stand"] != clocks["walk"]:  # one env cannot show both
+        report["switching"] = {"shipped": True, "passed": False, "not_run": (
+            f"stand and walk observe different gait clocks (env.gait_period {clocks['stand']:g} and "
+            f"{clocks['walk']:g} s); switching needs policies of one run")}
+    elif len(clocks) == 2:
         span = SWITCHING_SECONDS if switching_seconds is None else switching_seconds
         controller = SwitchingController({"stand": policies["stand"], "walk": policies["walk"]})
         episodes, _ = _episodes("walk", controller, seeds, span, first_seed, switch_every=SWITCH_EVERY,
-                                 clock_period=clock_period)
+                                 clock_period=clocks["walk"])
         row = _summary(episodes, seeds, span)
         row["switches"] = int(np.sum(episodes["switches"]))
         need = math.ceil(0.9 * seeds)
@@ -255,8 +254,10 @@ def acceptance(seeds=10, seconds=20.0, first_seed=0, policies=None, switching_se
                          row["survived"] >= need}
         report["switching"] = row
     for name in ("walk", "stand", "stand_pushed", "switching"):
-        if name in report:
+        if name in report and "not_run" not in report[name]:
             report[name]["passed"] = all(report[name]["checks"].values())
+        elif name in report:
+            pass  # already failed, with its reason
         else:
             report[name] = {"shipped": False, "passed": False}
     return report

@@ -75,8 +75,18 @@ def test_the_acceptance_runs_a_policy_in_the_clock_it_was_trained_with():
     def trained_with(period):
         return SimpleNamespace(metadata={"config": {"env": {"gait_period": period}}})
 
-    assert pretrained.gait_period({"walk": trained_with(1.0), "stand": trained_with(1.0)}) == 1.0
-    assert pretrained.gait_period({"walk": SimpleNamespace(metadata={"config": {"env": {}}})}) == 0.0
-    assert pretrained.gait_period({"walk": lambda obs: obs}) == 0.0  # a bare callable: no clock
-    with pytest.raises(ValueError, match="different gait clocks"):
-        pretrained.gait_period({"walk": trained_with(1.0), "stand": trained_with(0.0)})
+    assert pretrained.gait_period(trained_with(1.0)) == 1.0
+    assert pretrained.gait_period(SimpleNamespace(metadata={"config": {"env": {}}})) == 0.0
+    assert pretrained.gait_period(lambda obs: obs) == 0.0  # a bare callable: no clock
+
+    class Still:  # stands on its ready stance (action 0), in whatever clock it is given
+        def __init__(self, period):
+            self.metadata = trained_with(period).metadata
+
+        def __call__(self, obs):
+            assert obs.shape[-1] == OBSERVATION_SIZE + (2 if self.metadata["config"]["env"]["gait_period"] else 0)
+            return np.zeros(obs.shape[:-1] + (14,), np.float32)
+
+    report = pretrained.acceptance(seeds=1, seconds=0.3, policies={"walk": Still(1.0), "stand": Still(0.0)})
+    assert report["walk"]["episodes"] == 1 and report["stand"]["episodes"] == 1  # each in its own clock
+    assert not report["switching"]["passed"] and "different gait clocks" in report["switching"]["not_run"]

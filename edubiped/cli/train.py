@@ -208,6 +208,9 @@ def register(main, bench):
             if not row["shipped"]:
                 click.echo(f"{check}: no policy: FAIL")
                 continue
+            if "not_run" in row:
+                click.echo(f"{check}: not run: {row['not_run']}: FAIL")
+                continue
             extra = f", {row['switches']} switches" if "switches" in row else ""
             click.echo(f"{check}: {row['survived']}/{row['episodes']} without a fall in {row['seconds']:g} s{extra}, "
                        f"forward speed {row['mean_forward_speed']:.2f} m/s, mean |velocity| "
