@@ -7,7 +7,7 @@ and observation normaliser) as a callable from an observation of the Gymnasium e
     import gymnasium, edubiped
     from edubiped import pretrained
     walk = pretrained.load("walk")
-    env = gymnasium.make("EduBiped-Walk-v0")
+    env = gymnasium.make("EduBiped-Walk-v0", config=walk.env_config)   # the env it was trained in
     obs, info = env.reset(seed=0)
     obs, reward, terminated, truncated, info = env.step(walk(obs))
 
@@ -40,6 +40,12 @@ class ShippedPolicy:
         path = shipped_policy_path(skill)
         self._policy = load_policy(path)
         self.skill, self.path, self.metadata = skill, path, self._policy.metadata
+
+    @property
+    def env_config(self):
+        """The env keys this policy needs beyond the defaults: {"gait_period": P} (its gait clock, s;
+        0 = none, the observation without the clock)."""
+        return {"gait_period": gait_period(self)}
 
     def __call__(self, obs):
         return self._policy.act(obs, deterministic=True)
@@ -237,16 +243,18 @@ def acceptance(seeds=10, seconds=20.0, first_seed=0, policies=None, switching_se
                 row["checks"] = {f"survive {need} of {seeds} under {push['force']:g} N pushes for {push['duration']:g} s "
                                  f"every {push['every']:g} s": row["survived"] >= need}
             report[name] = row
+    # One env for both: the clock of the one that has one (a policy without a clock reads the
+    # observation without it, ``observations.fit_observation``); two different clocks cannot share it.
     clocks = {skill: gait_period(policies[skill]) for skill in ("stand", "walk") if skill in policies}
-    if len(clocks) == 2 and clocks["stand"] != clocks["walk"]:  # one env cannot show both
+    if len(clocks) == 2 and min(clocks.values()) > 0.0 and clocks["stand"] != clocks["walk"]:
         report["switching"] = {"shipped": True, "passed": False, "not_run": (
             f"stand and walk observe different gait clocks (env.gait_period {clocks['stand']:g} and "
-            f"{clocks['walk']:g} s); switching needs policies of one run")}
+            f"{clocks['walk']:g} s); switching needs one clock")}
     elif len(clocks) == 2:
         span = SWITCHING_SECONDS if switching_seconds is None else switching_seconds
         controller = SwitchingController({"stand": policies["stand"], "walk": policies["walk"]})
         episodes, _ = _episodes("walk", controller, seeds, span, first_seed, switch_every=SWITCH_EVERY,
-                                 clock_period=clocks["walk"])
+                                 clock_period=max(clocks.values()))
         row = _summary(episodes, seeds, span)
         row["switches"] = int(np.sum(episodes["switches"]))
         need = math.ceil(0.9 * seeds)

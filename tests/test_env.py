@@ -303,12 +303,13 @@ def test_observation_entries_mean_what_the_table_says():
 def test_the_shipped_walk_policy_walks():
     """The policy in edubiped/policies/walk.pt keeps walking on today's physics (a regression test:
     a change to the solver, the biped or the observation that breaks it fails here)."""
+    from edubiped import pretrained
     from edubiped.rl.checkpoints import load_policy, shipped_policy_path
 
     path = shipped_policy_path("walk")
     assert path is not None, "edubiped/policies/walk.pt is missing"
     policy = load_policy(str(path))
-    env = BipedEnv(skill="walk")
+    env = BipedEnv(skill="walk", config={"gait_period": pretrained.gait_period(policy)})
     obs, info = env.reset(seed=0)
     start = info["pelvis_position"].copy()
     steps = int(round(10.0 / env.control_dt))

@@ -87,6 +87,16 @@ def test_the_acceptance_runs_a_policy_in_the_clock_it_was_trained_with():
             assert obs.shape[-1] == OBSERVATION_SIZE + (2 if self.metadata["config"]["env"]["gait_period"] else 0)
             return np.zeros(obs.shape[:-1] + (14,), np.float32)
 
-    report = pretrained.acceptance(seeds=1, seconds=0.3, policies={"walk": Still(1.0), "stand": Still(0.0)})
+    report = pretrained.acceptance(seeds=1, seconds=0.3, policies={"walk": Still(1.0), "stand": Still(1.5)})
     assert report["walk"]["episodes"] == 1 and report["stand"]["episodes"] == 1  # each in its own clock
     assert not report["switching"]["passed"] and "different gait clocks" in report["switching"]["not_run"]
+
+
+def test_a_policy_without_a_clock_reads_the_observation_without_it():
+    from edubiped.envs.observations import fit_observation
+
+    obs = np.arange(2 * (OBSERVATION_SIZE + 2), dtype=np.float32).reshape(2, -1)
+    assert fit_observation(obs, OBSERVATION_SIZE + 2) is obs
+    assert np.array_equal(fit_observation(obs, OBSERVATION_SIZE), obs[:, :OBSERVATION_SIZE])
+    with pytest.raises(ValueError, match="the policy observes 120 values, this observation has 118"):
+        fit_observation(obs[:, :OBSERVATION_SIZE], OBSERVATION_SIZE + 2)

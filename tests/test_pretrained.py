@@ -14,7 +14,7 @@ from edubiped.cli import main
 
 def test_the_shipped_walk_policy_is_a_deterministic_numpy_callable():
     walk = pretrained.load("walk")
-    env = gymnasium.make("EduBiped-Walk-v0")
+    env = gymnasium.make("EduBiped-Walk-v0", config=walk.env_config)
     obs, _ = env.reset(seed=0)
     action = walk(obs)
     assert isinstance(action, np.ndarray) and action.shape == env.action_space.shape
@@ -22,6 +22,12 @@ def test_the_shipped_walk_policy_is_a_deterministic_numpy_callable():
     batch = walk(np.stack([obs, obs]))
     assert batch.shape == (2,) + env.action_space.shape and np.allclose(batch[0], action)
     env.step(action)
+    assert walk.env_config == {"gait_period": 1.0}  # the shipped walk follows a clock of one stride a second
+    wrong, _ = gymnasium.make("EduBiped-Walk-v0").reset(seed=0)  # no clock
+    with pytest.raises(ValueError, match="make its env with the env.gait_period it was trained with"):
+        walk(wrong)
+    stand = pretrained.load("stand")  # trained without a clock: it reads the walk's observation without it
+    assert np.array_equal(stand(obs), stand(obs[:-2]))
 
 
 def test_a_skill_without_a_shipped_policy_is_one_line():

@@ -115,7 +115,10 @@ def _multiskill_env_factory(policies, start_skill, assist=False, seconds=None):
     from edubiped.render.skill_env import PlayerSkillEnv
     from edubiped.rl import multiskill
 
-    config = next(iter(policies.values())).metadata.get("config") or {}
+    # the env of the policy with a gait clock, if one has: one without reads the observation
+    # without the clock (edubiped.envs.observations.fit_observation)
+    configs = [policy.metadata.get("config") or {} for policy in policies.values()]
+    config = max(configs, key=lambda each: float((each.get("env") or {}).get("gait_period", 0.0)))
     if multiskill.is_multiskill(config):
         table = config["multiskill"]
         episode_steps = _episode_steps_for(config["env"], seconds) if seconds else None
@@ -250,13 +253,20 @@ def register(main, bench):
             raise click.ClickException(str(error)) from None
         if policy is None:
             policy = ZeroPolicy(probe_env.action_space)
+        import numpy as np
+
+        from edubiped.envs.observations import fit_observation
+
         for name, each in (policies or {skill: policy}).items():
             metadata = getattr(each, "metadata", {})
-            if "obs_dim" in metadata and metadata["obs_dim"] != probe_env.observation_space.shape[0]:
+            try:
+                if "obs_dim" in metadata:
+                    fit_observation(np.zeros(probe_env.observation_space.shape, np.float32), metadata["obs_dim"])
+            except ValueError:
                 raise click.ClickException(
                     f"{run or 'the shipped ' + name + ' policy'} expects observations of size {metadata['obs_dim']}, "
                     f"but the {name} env gives {probe_env.observation_space.shape[0]}: it was trained on another "
-                    f"version of the env")
+                    f"version of the env") from None
         if hasattr(probe_env, "close"):
             probe_env.close()
 

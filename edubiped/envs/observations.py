@@ -61,6 +61,21 @@ def observation_size(gait_period):
     return OBSERVATION_SIZE + (CLOCK_PART[1] if gait_period > 0.0 else 0)
 
 
+def fit_observation(obs, obs_dim):
+    """``obs`` (..., n) as a policy of ``obs_dim`` inputs reads it: unchanged when n = obs_dim; without
+    the gait clock for a policy trained without one (obs_dim = OBSERVATION_SIZE, n = that + 2: the
+    clock is the last part, so a stand policy that never saw a clock acts in the walk's env);
+    otherwise ValueError in one line."""
+    n = obs.shape[-1]
+    if n == obs_dim:
+        return obs
+    if obs_dim == OBSERVATION_SIZE and n == OBSERVATION_SIZE + CLOCK_PART[1]:
+        return obs[..., :OBSERVATION_SIZE]
+    raise ValueError(f"the policy observes {obs_dim} values, this observation has {n}: make its env with the "
+                     f"env.gait_period it was trained with ({OBSERVATION_SIZE} values without a gait clock, "
+                     f"{OBSERVATION_SIZE + CLOCK_PART[1]} with one)")
+
+
 def _slices(layout):
     slices, start = {}, 0
     for name, size, *_ in layout:

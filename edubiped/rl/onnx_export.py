@@ -69,6 +69,7 @@ def export_onnx(path_or_run, out_path, checkpoint="best", results_dir="results")
     proto.doc_string = __doc__.split("\n\n")[1]
     metadata = {"skill": policy.skill, "obs_dim": policy.obs_dim, "act_dim": policy.act_dim,
                 "env_steps": policy.metadata["env_steps"], "source": policy.metadata["path"],
+                "gait_period": ((policy.metadata.get("config") or {}).get("env") or {}).get("gait_period", 0.0),
                 "producer": "edubiped export-policy"}
     for key, value in metadata.items():
         entry = proto.metadata_props.add()

@@ -655,6 +655,10 @@ class TrainedPolicy:
     @torch.no_grad()
     def act(self, obs, deterministic=True):
         obs = np.asarray(obs, dtype=np.float32)
+        if obs.shape[-1] != self.obs_dim:  # a biped policy without a gait clock in an env with one
+            from edubiped.envs.observations import fit_observation
+
+            obs = fit_observation(obs, self.obs_dim)
         single = obs.ndim == 1
         x = self.normalizer.normalize(torch.from_numpy(obs.reshape(-1, self.obs_dim)))
         action = self.model.actor_mean(x)
