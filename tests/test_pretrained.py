@@ -44,6 +44,8 @@ def test_the_short_acceptance_run():
     walk = report["walk"]
     assert walk["shipped"] and walk["survived"] == 3 and walk["mean_forward_speed"] > 0.5
     assert walk["checks"]["survive 3 of 3"] and 0.9 < walk["gait"]["pelvis_height_ratio"] < 1.05
+    # the gait: walking, not hopping, at about one stride a second (3 s: 2.5% both feet up, 1.16 strides/s)
+    assert walk["checks"]["both feet up under 5% of the time"] and walk["checks"]["0.7-1.3 strides per second per foot"]
     assert set(walk["checks"]) >= {"pelvis at 90% of standing or more", "both feet up under 5% of the time",
                                    "0.7-1.3 strides per second per foot"}
     assert report["stand"]["survived"] == 3 and report["stand"]["mean_abs_velocity"] < 0.5  # 3 s: still settling
