@@ -14,10 +14,11 @@ Per agent, with s its assistance scale (``lessons.Curriculum.scale``) and the ga
 with |N| <= max_torque and |F| <= max_force. With a dead zone θ₀ (``balance_dead_zone``) the
 balancing torque is a safety net instead: none while the pelvis' up axis is within θ₀ of vertical,
 and beyond it the same spring and damper toward the nearest pose at θ₀ (the error e is the tilt
-less θ₀), so that the policy keeps its own balance and the help only stops a fall. These are the physics' *body servo* on the pelvis
-(``physics.simulate.body_servo``): a stable PD evaluated at every physics sub-step, implicit in the
-end-of-step velocity, never a force held over a whole decision (which blew a simulation up, measured
-in the anchors). The assistant only sets the servo's targets and gains before each decision; which
+less θ₀), so that the policy keeps its own balance and the help only stops a fall.
+
+These are the physics' *body servo* on the pelvis (``physics.simulate.body_servo``): a stable PD
+evaluated at every physics sub-step, implicit in the end-of-step velocity, never a force held over a
+whole decision (which blew a simulation up, measured in the anchors). The assistant only sets the servo's targets and gains before each decision; which
 of D_p and D_r applies is chosen from the forward speed at the decision's start. ``applied`` is the
 wrench the servo applied at the last sub-step, per agent (world torque, then force): for logging and
 the viewer's arrows.

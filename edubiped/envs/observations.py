@@ -54,6 +54,7 @@ OBSERVATION_SIZE = sum(size for _, size, _, _, _ in OBSERVATION_LAYOUT)
 CLOCK_PART = ("gait_clock", 2, "sin and cos of the gait clock's phase 2π t / gait_period (only with "
               "env.gait_period > 0)", "-", "1")
 CLOCK_AT = OBSERVATION_SIZE  # where the clock's sin and cos lie, when there is one
+CLOCK_SLICE = slice(CLOCK_AT, CLOCK_AT + CLOCK_PART[1])
 
 
 def observation_size(gait_period):
@@ -93,7 +94,7 @@ AT = namedtuple("ObservationStart", list(OBSERVATION_SLICES))(*(part.start for p
 def observation_table():
     """The observation layout as a Markdown table (docs/environment.md holds a copy; a test checks)."""
     rows = ["| index | name | meaning | frame | units |", "|---|---|---|---|---|"]
-    starts = dict(OBSERVATION_SLICES, gait_clock=slice(CLOCK_AT, CLOCK_AT + CLOCK_PART[1]))
+    starts = dict(OBSERVATION_SLICES, gait_clock=CLOCK_SLICE)
     for name, size, meaning, frame, units in OBSERVATION_LAYOUT + [CLOCK_PART]:
         start = starts[name].start
         index = f"{start}" if size == 1 else f"{start}-{start + size - 1}"

@@ -25,7 +25,7 @@ import numpy as np
 
 import physics
 from edubiped import biped
-from edubiped.envs.observations import CLOCK_AT, CLOCK_PART, OBSERVATION_LAYOUT, OBSERVATION_SLICES
+from edubiped.envs.observations import CLOCK_PART, CLOCK_SLICE, OBSERVATION_LAYOUT, OBSERVATION_SLICES
 
 MIRROR = np.diag([1.0, -1.0, 1.0])  # the reflection y -> -y
 POLAR = np.array([1.0, -1.0, 1.0])  # a position, a linear velocity, a direction: y flips
@@ -129,7 +129,7 @@ def observation_mirror(model=None, gait_clock=False):
     rotation_sign = normalised_joint_signs(tree.lower[dofs], tree.upper[dofs], joint_perm, joint_sign,
                                            "joint_rotation of joint")
     layout = OBSERVATION_LAYOUT + ([CLOCK_PART] if gait_clock else [])
-    starts = dict(OBSERVATION_SLICES, gait_clock=slice(CLOCK_AT, CLOCK_AT + CLOCK_PART[1]))
+    starts = dict(OBSERVATION_SLICES, gait_clock=CLOCK_SLICE)
     size = sum(part[1] for part in layout)
     perm, sign = np.arange(size), np.ones(size)
     for name, part_size, *_ in layout:
@@ -227,7 +227,7 @@ class SymmetryMaps:
 
     @classmethod
     def for_sizes(cls, obs_dim, act_dim):
-        maps = cls(gait_clock=obs_dim == CLOCK_AT + CLOCK_PART[1])
+        maps = cls(gait_clock=obs_dim == CLOCK_SLICE.stop)
         if (obs_dim, act_dim) != (len(maps.obs_perm), len(maps.action_perm)):
             raise ValueError(f"ppo.symmetry_weight > 0 needs the biped's observation and action ({len(maps.obs_perm)}, "
                              f"{len(maps.action_perm)} values), this env has ({obs_dim}, {act_dim}); "
