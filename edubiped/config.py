@@ -86,6 +86,11 @@ PPO_KEYS = {
     "max_grad_norm": (float, 0.5, _positive, "a float > 0"),
     "adam_eps": (float, 1.0e-5, _positive, "a float > 0"),
     "init_log_std": (float, 0.0, lambda x: -5 <= x <= 2, "a float in [-5, 2]"),
+    "log_std_schedule": (str, "learned", lambda s: s in ("learned", "linear"),
+                         '"learned" (log σ a trained parameter) or "linear" (log σ from init_log_std to '
+                         'final_log_std over max_steps, not trained)'),
+    "final_log_std": (float, -2.0, lambda x: -5 <= x <= 2, "a float in [-5, 2] (log σ at max_steps, when "
+                      "log_std_schedule = \"linear\")"),
     "obs_clip": (float, 10.0, _positive, "a float > 0"),
     "normalize_advantage": (bool, True, None, "true or false"),
     "normalize_reward": (bool, True, None, "true or false (scale rewards by the std of the return)"),

@@ -365,3 +365,14 @@ def test_a_switch_gets_extra_help_for_its_transition_then_the_lessons():
     window = round(0.3 / env.control_dt)
     assert np.allclose(seen[:, 0], 0.4)  # the agent that kept its skill
     assert np.allclose(seen[: window - 1, 1], 0.8) and np.allclose(seen[window + 1:, 1], 0.4)  # boosted, then not
+
+
+def test_a_linear_sigma_schedule_runs_over_the_runs_steps_for_every_policy():
+    trainer = tiny_trainer('ppo.log_std_schedule="linear"', "ppo.init_log_std=-1.0", "ppo.final_log_std=-3.0",
+                           "ppo.max_steps=1024")
+    trainer.train_one_update()  # rolls out at step 0, then the run has its first steps
+    steps = trainer.env_steps
+    trainer.train_one_update()
+    for policy in trainer.policies:
+        assert not policy.model.log_std.requires_grad
+        assert torch.allclose(policy.model.log_std, torch.tensor(-1.0 - 2.0 * steps / 1024))

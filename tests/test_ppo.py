@@ -199,6 +199,24 @@ def test_ppo_learns_the_toy_task():
     assert last > 50, f"PPO did not learn: return {first:.1f} -> {last:.1f}"
 
 
+def test_a_linear_sigma_schedule_sets_the_noise_and_is_not_trained():
+    ppo = small_ppo(buffer_size=256, batch_size=64, max_steps=1024, init_log_std=-1.0,
+                    log_std_schedule="linear", final_log_std=-2.0)
+    trainer = PPOTrainer(PointMassVecEnv(4, seed=0), ppo, seed=0)
+    seen = []
+    while not trainer.done():
+        row = trainer.train_one_update()
+        seen.append(float(trainer.model.log_std[0]))  # what the update just rolled out with
+        assert math.isclose(row["action_std"], math.exp(seen[-1]), rel_tol=1e-6)  # the update left it
+    assert np.allclose(seen, [-1.0, -1.25, -1.5, -1.75])  # l0 + (l1 - l0) n / N at n = 0, 256, 512, 768
+    assert not trainer.model.log_std.requires_grad
+
+    learned = PPOTrainer(PointMassVecEnv(4, seed=0), small_ppo(buffer_size=256, batch_size=64,
+                                                               init_log_std=-1.0), seed=0)
+    learned.train_one_update()
+    assert float(learned.model.log_std[0]) != -1.0  # the default: σ a trained parameter
+
+
 def test_same_seed_same_numbers():
     def run():
         trainer = PPOTrainer(PointMassVecEnv(4, seed=3), small_ppo(buffer_size=256, batch_size=64), seed=3)

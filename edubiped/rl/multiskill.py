@@ -46,8 +46,9 @@ from edubiped.config import ConfigError
 from edubiped.files import RESUME_HINT, atomic_write_text
 from edubiped.rl.checkpoints import CheckpointError, atomic_torch_save, find_checkpoint
 from edubiped.rl.metrics import MetricsLog
-from edubiped.rl.ppo import (ActorCritic, RunningObsNormalizer, TrainedPolicy, batched_values, compute_gae,
-                             explained_variance, numpy_to_tensors, ppo_update, symmetry_maps, tensors_to_numpy)
+from edubiped.rl.ppo import (ActorCritic, RunningObsNormalizer, TrainedPolicy, apply_log_std_schedule,
+                             batched_values, compute_gae, explained_variance, numpy_to_tensors, ppo_update,
+                             scheduled_log_std, symmetry_maps, tensors_to_numpy)
 
 FORMAT = "edubiped-multiskill-v1"
 SHARED = "shared"  # the baseline's one policy
@@ -168,6 +169,8 @@ class SkillPolicy:
         self.name, self.ppo, self.device = name, dict(ppo), torch.device(device)
         self.model = ActorCritic(obs_dim, act_dim, ppo["num_layers"], ppo["hidden_units"], ppo["activation"],
                                  ppo["init_log_std"]).to(self.device)
+        if scheduled_log_std(ppo, 0) is not None:  # σ follows the schedule: not a trained parameter
+            self.model.log_std.requires_grad_(False)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=ppo["learning_rate"], eps=ppo["adam_eps"])
         self.normalizer = RunningObsNormalizer(obs_dim, ppo["obs_clip"], ppo["normalize"])
         self.return_stats = RunningObsNormalizer(1, clip=10.0, enabled=ppo["normalize_reward"])
@@ -312,6 +315,8 @@ class MultiSkillTrainer:
         start = time.perf_counter()
         self._schedule()
         in_play = np.unique(self.owner_of_skill[[self.env.skills.index(name) for name in self.allowed]])
+        for policy in self.policies:  # σ over the run's steps, as the learning rate
+            apply_log_std_schedule([policy.model], {**policy.ppo, "max_steps": self.ppo["max_steps"]}, self.env_steps)
         num_steps = max(1, math.ceil(self.ppo["buffer_size"] * len(in_play) / self.num_envs))
         grid = self.collect(num_steps)
         rollout_seconds = time.perf_counter() - start

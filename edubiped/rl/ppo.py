@@ -308,6 +308,34 @@ def symmetry_maps(obs_dim, act_dim):
         raise ConfigError(str(error)) from None
 
 
+def scheduled_log_std(ppo, env_steps):
+    """log σ of the exploration noise after ``env_steps`` env steps, or None where σ is learned.
+
+    ``log_std_schedule = "learned"`` (the default): σ = exp(log_std) is a parameter PPO trains (with
+    the entropy bonus β, Table 1's 5e-3, it barely moves: 0.37 to 0.33 in 6M steps on the walk).
+    ``"linear"``: log σ = l_0 + (l_1 - l_0) · min(n / N, 1), from ``init_log_std`` l_0 to
+    ``final_log_std`` l_1 over ``max_steps`` N, and not trained: wide noise to find a motion, narrow
+    noise later so that training episodes look like the deterministic policy's.
+
+    >>> scheduled_log_std({"log_std_schedule": "linear", "init_log_std": -1.0, "final_log_std": -2.0,
+    ...                    "max_steps": 100}, 50)
+    -1.5
+    """
+    if ppo.get("log_std_schedule", "learned") != "linear":
+        return None
+    share = min(env_steps / ppo["max_steps"], 1.0)
+    return ppo["init_log_std"] + (ppo["final_log_std"] - ppo["init_log_std"]) * share
+
+
+def apply_log_std_schedule(models, ppo, env_steps):
+    """Set every model's log σ to ``scheduled_log_std`` (nothing where σ is learned)."""
+    log_std = scheduled_log_std(ppo, env_steps)
+    if log_std is not None:
+        with torch.no_grad():
+            for model in models:
+                model.log_std.fill_(log_std)
+
+
 def explained_variance(predictions, targets):
     """1 − Var(R − V) / Var(R): 1 is a perfect critic, 0 is no better than a constant, < 0 is worse."""
     var_targets = targets.var()
@@ -461,6 +489,8 @@ class PPOTrainer:
         self.generator = torch.Generator().manual_seed(seed)  # action noise and minibatch order
         self.model = ActorCritic(self.obs_dim, self.act_dim, ppo["num_layers"], ppo["hidden_units"],
                                  ppo["activation"], ppo["init_log_std"]).to(self.device)
+        if scheduled_log_std(ppo, 0) is not None:  # σ follows the schedule: not a trained parameter
+            self.model.log_std.requires_grad_(False)
         self.rollout_model = self.model if self.device.type == "cpu" else copy.deepcopy(self.model).cpu()
         # Adam eps 1e-5 instead of 1e-8 (37 details #3, as in the OpenAI baselines)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=ppo["learning_rate"], eps=ppo["adam_eps"])
@@ -490,6 +520,7 @@ class PPOTrainer:
         ppo = self.ppo
         start = time.perf_counter()
         self.rollout_model.eval()
+        apply_log_std_schedule({self.model, self.rollout_model}, ppo, self.env_steps)
         update_threads = torch.get_num_threads()
         if self.rollout_threads:
             torch.set_num_threads(min(self.rollout_threads, update_threads))
