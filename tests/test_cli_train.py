@@ -66,7 +66,8 @@ def test_resume_continues_and_drops_rows_after_the_checkpoint(tmp_path):
 
 def test_resumed_run_equals_uninterrupted_run(tmp_path):
     runner = CliRunner()
-    constant = ["--set", "ppo.learning_rate_schedule=constant"]  # else max_steps changes the schedule
+    # else max_steps changes the schedules (the learning rate's, walk.toml's σ)
+    constant = ["--set", "ppo.learning_rate_schedule=constant", "--set", 'ppo.log_std_schedule="learned"']
     assert train(runner, tmp_path, "--run-id", "full", "--max-steps", "2048", *constant).exit_code == 0
     assert train(runner, tmp_path, "--run-id", "half", "--max-steps", "1024", *constant).exit_code == 0
     assert train(runner, tmp_path, "--run-id", "half", "--resume", "--max-steps", "2048").exit_code == 0
@@ -128,7 +129,9 @@ def test_bad_env_key_is_reported_by_the_env(tmp_path):
 
 def test_evaluate_plot_and_load_policy(tmp_path):
     runner = CliRunner()
-    assert train(runner, tmp_path, "--run-id", "e", "--max-steps", "1024").exit_code == 0
+    # episodes of 20 steps: some end in every update, so there is a best.pt
+    assert train(runner, tmp_path, "--run-id", "e", "--max-steps", "1024",
+                 "--set", "env.max_episode_steps=20").exit_code == 0
     result = runner.invoke(main, ["evaluate", "e", "--results-dir", str(tmp_path), "--episodes", "3", "--json"])
     assert result.exit_code == 0, result.output
     data = json.loads(result.output)
@@ -150,7 +153,9 @@ def test_evaluate_plot_and_load_policy(tmp_path):
 
 def test_export_policy_keeps_what_acting_needs_and_nothing_to_resume(tmp_path):
     runner = CliRunner()
-    assert train(runner, tmp_path, "--run-id", "x", "--max-steps", "1024").exit_code == 0
+    # episodes of 20 steps: some end in every update, so there is a best.pt
+    assert train(runner, tmp_path, "--run-id", "x", "--max-steps", "1024",
+                 "--set", "env.max_episode_steps=20").exit_code == 0
     out = tmp_path / "reach.pt"
     result = runner.invoke(main, ["export-policy", "x", str(out), "--results-dir", str(tmp_path)])
     assert result.exit_code == 0 and "wrote" in result.output, result.output

@@ -202,7 +202,8 @@ def test_the_env_hands_the_agents_scales_to_the_assistant():
 
 SMALL = ["--set", "ppo.buffer_size=512", "--set", "ppo.batch_size=256", "--set", "ppo.num_layers=1",
          "--set", "ppo.hidden_units=16", "--set", "run.torch_threads=1", "--set", "env.num_agents=4",
-         "--set", "ppo.learning_rate_schedule=constant", "--set", "curriculum.milestone_time=0.2",
+         "--set", "ppo.learning_rate_schedule=constant", "--set", "ppo.log_std_schedule=learned",
+         "--set", "curriculum.milestone_time=0.2",
          "--set", "curriculum.milestone_count=1", "--set", "curriculum.advance_factor=1.0",
          # short episodes, progress by time alive: the shipped help keeps every agent up for the
          # whole 30 s episode, and lessons change only when episodes end

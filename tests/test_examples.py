@@ -204,10 +204,10 @@ def test_train_your_own_walker_trains_with_the_solutions(tmp_path):
     assert walker_pieces(out) == {e: "yours" for e in ("5.1", "5.2", "6.1", "7.1", "4.1", "2.5", "2.4")}, out
     assert "7 of 7 pieces are yours" in out and "DIFFERS" not in out
     assert "graded only (edubiped grade), not used by training: 1.1, 1.2, 2.1, 2.2, 2.3, 2.6, 3.1" in out
-    # really used: 2 updates call the GAE and the explained variance once each, 2 x 3 epochs x 4
-    # minibatches call each loss 24 times; and the run is the package's to float32 rounding
+    # really used: 2 updates call the GAE and the explained variance once each, 2 x 8 epochs
+    # (walk.toml's) x 4 minibatches call each loss 64 times; and the run is the package's to float32 rounding
     assert "5.1 compute_gae: yours, called: compute_gae 2 times" in out, out
-    assert "5.2 clipped losses: yours, called: clipped_surrogate_loss 24 times, clipped_value_loss 24 times" in out
+    assert "5.2 clipped losses: yours, called: clipped_surrogate_loss 64 times, clipped_value_loss 64 times" in out
     assert "6.1 explained_variance: yours, called: explained_variance 2 times" in out
     assert "7.1 milestone rule: none in this run (no curriculum)" in out
     (difference,) = numbers(rf"largest weight difference {NUMBER}(?:e[-+]\d+)? \(the same run\)", out)

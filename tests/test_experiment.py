@@ -92,7 +92,9 @@ def test_the_multiskill_experiment_side_by_side_every_arm_started_from_a_walker(
     from edubiped.rl.training import train_run
 
     walker = tmp_path / "walker"  # another seed than the arms': its weights are not theirs by chance
-    train_run(load_config("walk", [*MULTISKILL_TINY, "ppo.max_steps=128", "run.seed=7"]), walker, echo=lambda line: None)
+    # without walk.toml's gait clock, as multiskill.toml: the same observation
+    train_run(load_config("walk", [*MULTISKILL_TINY, "ppo.max_steps=128", "run.seed=7", "env.gait_period=0.0"]),
+              walker, echo=lambda line: None)
     lines = []
     rows = run_experiment("multiskill", steps=128, seeds=1, results_dir=tmp_path, eval_every=128, eval_episodes=2,
                           eval_seconds=0.5, echo=lines.append, extra_overrides=MULTISKILL_TINY, parallel=2,

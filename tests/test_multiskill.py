@@ -279,7 +279,9 @@ def test_a_checkpoint_holds_every_policy_and_resumes_exactly(tmp_path):
 def test_policies_start_from_a_single_skill_run_or_another_multi_skill_run(tmp_path):
     from edubiped.rl.training import train_run
 
-    single = load_config("walk", [t for t in TINY if not t.startswith("multiskill")] + ["ppo.max_steps=256"])
+    # without walk.toml's gait clock, as multiskill.toml: the same observation
+    single = load_config("walk", [t for t in TINY if not t.startswith("multiskill")]
+                         + ["ppo.max_steps=256", "env.gait_period=0.0"])
     train_run(single, tmp_path / "walk-run", echo=lambda line: None, make_plots_at_end=False)
     walk_weights = torch.load(tmp_path / "walk-run" / "checkpoints" / "latest.pt", weights_only=True)["model"]
     config = tiny_config("ppo.max_steps=256")

@@ -25,7 +25,7 @@ from edubiped.rl.runlock import RunLock, RunLocked, read_lock
 TOY = ["--set", "run.env=toy", "--set", "ppo.buffer_size=512", "--set", "ppo.batch_size=128",
        "--set", "ppo.num_layers=2", "--set", "ppo.hidden_units=32", "--set", "run.torch_threads=1",
        "--set", "run.checkpoint_interval=1024", "--set", "env.skill=reach",
-       "--set", "ppo.learning_rate_schedule=constant"]
+       "--set", "ppo.learning_rate_schedule=constant", "--set", "ppo.log_std_schedule=learned"]
 
 
 def train(tmp_path, *args):

@@ -248,9 +248,10 @@ PAPER_WALK = {"velocity": 1.0, "upright": 1.0, "forward": 0.5, "phase_bonus": 0.
 #: shuffle earns most; in its place the air time pays steps of swing_seconds and more and costs
 #: shorter ones, the flight term keeps a foot down, and the deviation weighs more (measured in
 #: docs/results.md: at 3M steps 2.2 strides per second per foot instead of 6.4). ``gait_contact``
-#: is 0 without a gait clock (env.gait_period = 0, the default); with one the walk follows it.
+#: is 0 without a gait clock (env.gait_period = 0); with one the walk follows it. The velocity term
+#: weighs 2: with 1 a walk that balances in 3M steps goes 0.46 m/s, with 2 0.57 (k14, k15 there).
 WALK = {**{name: weight for name, weight in PAPER_WALK.items() if name != "phase_bonus"},
-        "deviation": 0.5, "air_time": 2.0, "flight": 1.0, "gait_contact": 1.0}
+        "velocity": 2.0, "deviation": 0.5, "air_time": 2.0, "flight": 1.0, "gait_contact": 1.0}
 #: The stand policy's reward (paper listing, section 5.2.2).
 STAND = {"upright": 1.0, "forward": 0.5, "time_alive": 1.0, "velocity": 1.0, "effort": 0.05,
          "height": 1.0, "termination": 1.0}

@@ -29,6 +29,7 @@ VALID_CONFIG_KEYS = {
     "dt": "float > 0, time step in seconds",
     "arena_radius": "float > 0, leaving it terminates the episode",
     "target_velocity": "ignored (accepted so biped configs also run on the toy env)",
+    "gait_period": "ignored (as target_velocity)",
 }
 
 

@@ -84,6 +84,16 @@ def make_env(config, seed=None, num_agents=None, assisted=True):
         raise config_module.ConfigError(f"[env]: {error}") from None
 
 
+def trainer_ppo(config):
+    """The ``[ppo]`` table the trainer gets: as written, but on the toy env (a point mass, no mirror
+    image) without the mirror-symmetry loss, as it runs without the curriculum (``make_env``), so a
+    biped config also runs there."""
+    ppo = dict(config["ppo"])
+    if config["run"]["env"] == "toy":
+        ppo["symmetry_weight"] = 0.0
+    return ppo
+
+
 # -- training --------------------------------------------------------------------------------------
 def run_dir_path(results_dir, run_id):
     """``results_dir/run_id``, for a run id that is a plain folder name."""
@@ -169,7 +179,7 @@ def train_run(config, run_dir, resume=False, initialize_from=None, echo=print, m
     skill = config["env"]["skill"]
     seed = config["run"]["seed"]
     env = make_env(config, seed=seed)
-    trainer = PPOTrainer(env, config["ppo"], seed=seed, device=config["run"]["device"],
+    trainer = PPOTrainer(env, trainer_ppo(config), seed=seed, device=config["run"]["device"],
                          rollout_threads=rollout_threads)
     trainer.interrupted = None
     latest = run_dir / "checkpoints" / "latest.pt"
