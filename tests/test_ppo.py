@@ -214,7 +214,7 @@ def test_a_linear_sigma_schedule_sets_the_noise_and_is_not_trained():
     learned = PPOTrainer(PointMassVecEnv(4, seed=0), small_ppo(buffer_size=256, batch_size=64,
                                                                init_log_std=-1.0), seed=0)
     learned.train_one_update()
-    assert float(learned.model.log_std[0]) != -1.0  # the default: σ a trained parameter
+    assert float(learned.model.log_std.detach()[0]) != -1.0  # the default: σ a trained parameter
 
 
 def test_same_seed_same_numbers():
