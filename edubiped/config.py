@@ -164,6 +164,11 @@ MULTISKILL_KEYS = {
     "switch_probability": (float, 0.01, _unit_closed, "a float in [0, 1] (per decision, per agent or for all)"),
     "switch_at": (str, "none", None, 'a foot event of edubiped.envs.controller.FOOT_EVENTS ("none": at once)'),
     "switch_timeout": (float, 1.0, _in(0.0, 60.0), "seconds in [0, 60] (a timed switch happens by then)"),
+    # ML-Agents gives each behaviour its own hyperparameters; here a policy's differ from [ppo] where
+    # this says so (checked against [ppo]'s keys when the run is built, edubiped.rl.multiskill.check_multiskill)
+    "policy_ppo": (object, {}, lambda x: isinstance(x, dict) and all(isinstance(v, dict) for v in x.values()),
+                   "a table of tables, {POLICY = {PPO_KEY = value, ...}}: a policy's [ppo] keys that differ "
+                   "from [ppo], e.g. {stand = {num_layers = 3, hidden_units = 512}}"),
 }
 
 # The [curriculum] keys are the curriculum package's own table (curriculum/lessons.py), included here.

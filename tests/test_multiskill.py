@@ -378,3 +378,54 @@ def test_a_linear_sigma_schedule_runs_over_the_runs_steps_for_every_policy():
     for policy in trainer.policies:
         assert not policy.model.log_std.requires_grad
         assert torch.allclose(policy.model.log_std, torch.tensor(-1.0 - 2.0 * steps / 1024))
+
+
+def test_each_policy_may_have_its_own_ppo_keys_and_run_wide_keys_are_refused():
+    trainer = tiny_trainer("multiskill.policy_ppo={stand={num_layers=2, hidden_units=8, num_epoch=2}}")
+    stand, walk = (trainer.policies[trainer.names.index(name)] for name in ("stand", "walk"))
+    assert multiskill.network_shape(stand.model.state_dict()) == (2, 8) and stand.ppo["num_epoch"] == 2
+    assert multiskill.network_shape(walk.model.state_dict()) == (1, 16) and walk.ppo["num_epoch"] == 3
+    for bad, message in (("{jump={num_layers=2}}", r"policy_ppo names 'jump', which is not a policy of this run; "
+                                                   r"valid: stand, walk"),
+                         ("{stand={gamma=0.9}}", r"policy_ppo.stand.gamma: gamma is the run's, one for every policy"),
+                         ("{stand={num_layer=2}}", r"unknown key ppo.num_layer; valid \[ppo\] keys"),
+                         ("{stand={num_layers=0}}", r"ppo.num_layers = 0 is out of range"),
+                         ("{stand=3}", r"multiskill.policy_ppo = \{'stand': 3\} is not valid; valid: a table of tables")):
+        with pytest.raises(ConfigError, match=message):
+            check_multiskill(tiny_config(f"multiskill.policy_ppo={bad}"))
+
+
+def test_a_policy_without_a_clock_starts_a_clocked_run_acting_as_before(tmp_path):
+    """--initialize-from stand=RUN where RUN observed no gait clock and this run does: the clock's
+    inputs join with zero weights, so its actions and values are the same; a network of another
+    shape is a one-line error that says which policy_ppo would fit."""
+    from edubiped.envs.observations import OBSERVATION_SIZE
+    from edubiped.rl.checkpoints import CheckpointError, load_policy
+    from edubiped.rl.training import train_run
+
+    clockless = load_config("stand", [t for t in TINY if not t.startswith("multiskill")] + ["ppo.max_steps=128"])
+    train_run(clockless, tmp_path / "stand-run", echo=lambda line: None, make_plots_at_end=False)
+    trainer = multiskill.train_multiskill_run(tiny_config("env.gait_period=1.0"), tmp_path / "clocked",
+                                              initialize_from=[f"stand={tmp_path / 'stand-run'}"],
+                                              echo=lambda line: None, stop_after_updates=0)
+    stand = trainer.policies[trainer.names.index("stand")]
+    assert trainer.obs_dim == OBSERVATION_SIZE + 2
+    before = load_policy(tmp_path / "stand-run")
+    obs = np.random.default_rng(0).normal(size=(6, trainer.obs_dim)).astype(np.float32)
+    with torch.no_grad():
+        ours = stand.normalizer.normalize(torch.from_numpy(obs))
+        theirs = before.normalizer.normalize(torch.from_numpy(obs[:, :OBSERVATION_SIZE]))
+        assert torch.allclose(stand.model.actor_mean(ours), before.model.actor_mean(theirs), atol=1e-6)
+        assert torch.allclose(stand.model.value(ours), before.model.value(theirs), atol=1e-6)
+    # the other way (a clocked policy into an env without a clock) is refused, saying what would fit
+    from edubiped.rl.checkpoints import check_compatible
+
+    with pytest.raises(CheckpointError, match=r"expects observations of size 120, but this env gives 118 \(it was "
+                                              r"trained with env.gait_period = 1: add --set env.gait_period=1\)"):
+        check_compatible({"obs_dim": 120, "act_dim": 14, "config": {"env": {"gait_period": 1.0}}}, 118, 14, path="x")
+    with pytest.raises(CheckpointError, match=r"holds a network of 1 layers of 16, policy 'stand' has 2 of 8: set "
+                                              r"multiskill.policy_ppo.stand = \{num_layers = 1, hidden_units = 16\}"):
+        multiskill.train_multiskill_run(tiny_config("env.gait_period=1.0", "multiskill.policy_ppo={stand={num_layers=2, "
+                                                    "hidden_units=8}}"), tmp_path / "other-shape",
+                                        initialize_from=[f"stand={tmp_path / 'stand-run'}"], echo=lambda line: None,
+                                        stop_after_updates=0)

@@ -12,6 +12,7 @@ import torch
 from edubiped.files import RESUME_HINT, atomic_write
 
 FORMAT = "edubiped-ppo-v1"
+CLOCK_SIZE = 2  # the gait clock's part of the observation (sin, cos), edubiped.envs.observations.CLOCK_PART
 
 
 class CheckpointError(ValueError):
@@ -55,13 +56,41 @@ def load_checkpoint(path):
 def check_compatible(checkpoint, obs_dim, act_dim, skill=None, path="checkpoint"):
     """Refuse a checkpoint made for another observation size, action size or skill."""
     if int(checkpoint["obs_dim"]) != int(obs_dim):
+        hint = ""
+        if abs(int(checkpoint["obs_dim"]) - int(obs_dim)) == CLOCK_SIZE:  # the gait clock, one side only
+            period = float(((checkpoint.get("config") or {}).get("env") or {}).get("gait_period", 0.0))
+            hint = f" (it was trained with env.gait_period = {period:g}: add --set env.gait_period={period:g})"
         raise CheckpointError(
-            f"{path} expects observations of size {checkpoint['obs_dim']}, but this env gives {obs_dim}"
+            f"{path} expects observations of size {checkpoint['obs_dim']}, but this env gives {obs_dim}{hint}"
         )
     if int(checkpoint["act_dim"]) != int(act_dim):
         raise CheckpointError(f"{path} has {checkpoint['act_dim']} actions, but this env has {act_dim}")
     if skill is not None and checkpoint.get("skill") not in (None, skill):
         raise CheckpointError(f"{path} was trained for skill {checkpoint['skill']!r}, not {skill!r}")
+
+
+def add_clock_inputs(state, obs_dim):
+    """A policy trained without a gait clock, made to read an observation with one: the clock's
+    sin and cos (the observation's last two values, ``edubiped.envs.observations.CLOCK_PART``) join
+    the first layer of actor and critic with zero weights, and the normaliser with mean 0 and
+    variance 1, so the policy acts exactly as before until training teaches it to read them.
+
+    ``state``: a checkpoint, or one policy of a multi-skill checkpoint, with ``obs_dim`` set; it is
+    returned as it is unless it has ``OBSERVATION_SIZE`` inputs and ``obs_dim`` is that + 2 (anything
+    else is for ``check_compatible`` to refuse). Example: the shipped stand (118 inputs) starting a
+    stand policy in the walk's env with a clock (120)."""
+    from edubiped.envs.observations import OBSERVATION_SIZE
+
+    if not (int(state["obs_dim"]) == OBSERVATION_SIZE and int(obs_dim) == OBSERVATION_SIZE + CLOCK_SIZE):
+        return state
+    model = dict(state["model"])
+    for first_layer in ("actor_mean.0.weight", "critic.0.weight"):
+        weight = model[first_layer]  # (hidden_units, inputs)
+        model[first_layer] = torch.cat([weight, weight.new_zeros(weight.shape[0], CLOCK_SIZE)], dim=1)
+    normalizer = dict(state["normalizer"])
+    normalizer["mean"] = torch.cat([normalizer["mean"], normalizer["mean"].new_zeros(CLOCK_SIZE)])
+    normalizer["var"] = torch.cat([normalizer["var"], normalizer["var"].new_ones(CLOCK_SIZE)])
+    return dict(state, model=model, normalizer=normalizer, obs_dim=int(obs_dim))
 
 
 def find_checkpoint(path_or_run, which="latest", results_dir="results"):

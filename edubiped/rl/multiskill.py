@@ -52,6 +52,9 @@ from edubiped.rl.ppo import (ActorCritic, RunningObsNormalizer, TrainedPolicy, a
 
 FORMAT = "edubiped-multiskill-v1"
 SHARED = "shared"  # the baseline's one policy
+#: [ppo] keys the trainer reads once for the whole run (a round, its returns, its length), so that
+#: ``multiskill.policy_ppo`` cannot set them per policy.
+RUN_WIDE_PPO_KEYS = ("gamma", "lambd", "buffer_size", "time_horizon", "max_steps")
 
 
 # ================================================================================================
@@ -79,6 +82,15 @@ def check_multiskill(config):
                           f"{', '.join(FOOT_EVENTS)}")
     if config["run"]["env"] != "biped":
         raise ConfigError(f"run.env = {config['run']['env']!r}: a multi-skill run needs the biped (run.env = \"biped\")")
+    for name, keys in table["policy_ppo"].items():
+        if name not in policy_names(table):
+            raise ConfigError(f"multiskill.policy_ppo names {name!r}, which is not a policy of this run; valid: "
+                              f"{', '.join(policy_names(table))}")
+        for key, value in keys.items():
+            if key in RUN_WIDE_PPO_KEYS:
+                raise ConfigError(f"multiskill.policy_ppo.{name}.{key}: {key} is the run's, one for every policy; "
+                                  f"set it in [ppo] (per policy: any [ppo] key but {', '.join(RUN_WIDE_PPO_KEYS)})")
+            config_module.check_value("ppo", key, value)
     return table
 
 
@@ -104,13 +116,16 @@ def policy_of_skill(table):
 
 
 def skill_ppo(config, name):
-    """The ``[ppo]`` table of one policy: the run's, with the skill's own overrides (``Skill.ppo``)."""
+    """The ``[ppo]`` table of one policy: the run's, with the skill's own overrides (``Skill.ppo``),
+    then the configuration's for this policy (``multiskill.policy_ppo``, e.g. a stand with a network
+    of another size than the walk's)."""
     from edubiped.envs.skills import SKILL_TABLE
 
     ppo = dict(config["ppo"])
-    if name in SKILL_TABLE:
-        for key, value in SKILL_TABLE[name].ppo.items():
-            ppo[key] = config_module.check_value("ppo", key, value)
+    overrides = dict(SKILL_TABLE[name].ppo if name in SKILL_TABLE else {},
+                     **config.get("multiskill", {}).get("policy_ppo", {}).get(name, {}))
+    for key, value in overrides.items():
+        ppo[key] = config_module.check_value("ppo", key, value)
     return ppo
 
 
@@ -500,6 +515,12 @@ def load_skill_policies(path_or_run, checkpoint="latest", results_dir="results",
     return {skill: loaded[names[p]] for skill, p in zip(table["skills"], policy_of_skill(table))}
 
 
+def network_shape(model_state):
+    """(hidden layers, units per layer) of an ActorCritic's actor, from its state_dict."""
+    weights = [tensor for key, tensor in model_state.items() if key.startswith("actor_mean.") and key.endswith(".weight")]
+    return len(weights) - 1, int(weights[0].shape[0])  # the last is the head
+
+
 def initialize_policies(trainer, sources, results_dir="results"):
     """Start policies from trained weights and normalisers (their optimisers and counters start
     afresh): each of ``sources`` is ``POLICY=RUN``, RUN a single-skill run (or its ``.pt``) or a
@@ -518,13 +539,21 @@ def initialize_policies(trainer, sources, results_dir="results"):
             data = load_checkpoint(path)  # a multi-skill run's
         except CheckpointError:
             data = checkpoints.load_checkpoint(path)  # a single-skill run's, or its one-line error
-        checkpoints.check_compatible(data, trainer.obs_dim, trainer.act_dim, path=str(path))
         state = data  # a single-skill run's checkpoint holds one policy's model and normaliser
         if data.get("format") == FORMAT:
             if name not in data["policies"]:
                 raise CheckpointError(f"{path} holds no {name!r} policy; it holds {sorted(data['policies'])}")
-            state = data["policies"][name]
-        trainer.policies[trainer.names.index(name)].load_state_dict(state, weights_only=True)
+            state = dict(data["policies"][name], obs_dim=data["obs_dim"])
+        state = checkpoints.add_clock_inputs(state, trainer.obs_dim)  # a clockless policy may start a clocked run
+        checkpoints.check_compatible(dict(data, obs_dim=state["obs_dim"]), trainer.obs_dim, trainer.act_dim,
+                                     path=str(path))
+        policy = trainer.policies[trainer.names.index(name)]
+        theirs, ours = network_shape(state["model"]), network_shape(policy.model.state_dict())
+        if theirs != ours:
+            raise CheckpointError(f"{path} holds a network of {theirs[0]} layers of {theirs[1]}, policy {name!r} has "
+                                  f"{ours[0]} of {ours[1]}: set multiskill.policy_ppo.{name} = {{num_layers = "
+                                  f"{theirs[0]}, hidden_units = {theirs[1]}}}")
+        policy.load_state_dict(state, weights_only=True)
         loaded[name] = path
     return loaded
 
