@@ -12,7 +12,7 @@ from edubiped.rl.symmetry import observation_mirror
 
 def _contact(phase, left, right, period=1.0, swing=0.4):
     """gait_contact for one agent at ``phase`` of a stride of ``period`` s with the feet down as given."""
-    state = rewards.standing_state(1, time_alive=np.array([phase * period]), feet_contact=np.array([[left, right]]),
+    state = rewards.standing_state(1, clock_time=np.array([phase * period]), feet_contact=np.array([[left, right]]),
                                    gait_period=period, swing_seconds=swing)
     return rewards.gait_contact(state, 0)
 
@@ -44,6 +44,26 @@ def test_the_clock_is_observed_only_when_there_is_one():
         angle = 2 * math.pi * step * env.control_dt / 1.2
         assert obs[0, CLOCK_AT:] == pytest.approx([math.sin(angle), math.cos(angle)], abs=1e-6)
     assert "gait_contact" in info["reward_terms"]
+
+
+def test_a_switch_of_skill_restarts_the_clock_and_the_reward_follows_it():
+    """A walk begun from a stand starts its stride as at an episode's start: the clock of the agent
+    that switches reads phase 0 at once and counts from there; the others' clocks go on."""
+    env = BipedVecEnv(2, skill="stand", skills=("stand", "walk"), config={"gait_period": 1.0})
+    env.reset(seed=0)
+    for _ in range(10):
+        env.step(np.zeros((2, 14)))
+    env.set_skill([1], "walk")
+    assert env.observation()[1, CLOCK_AT:].tolist() == [0.0, 1.0]
+    angle = 2 * math.pi * 10 * env.control_dt  # agent 0's, unchanged
+    assert env.observation()[0, CLOCK_AT:] == pytest.approx([math.sin(angle), math.cos(angle)], abs=1e-6)
+    for step in range(1, 4):
+        obs, *_ = env.step(np.zeros((2, 14)))
+        for k, decisions in ((0, 10 + step), (1, step)):
+            angle = 2 * math.pi * decisions * env.control_dt
+            assert obs[k, CLOCK_AT:] == pytest.approx([math.sin(angle), math.cos(angle)], abs=1e-6)
+    assert env._out.clock_time.tolist() == pytest.approx([13 * env.control_dt, 3 * env.control_dt])
+    assert env._out.time.tolist() == pytest.approx([13 * env.control_dt] * 2)  # time alive goes on
 
 
 def test_the_mirror_image_of_the_clock_is_half_a_stride_on():

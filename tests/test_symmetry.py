@@ -43,7 +43,7 @@ def observe(env, q, v, body_contact, history, steps, target):
     observation code the env's kernels run (edubiped.envs.observations._observe_agent)."""
     out, pose = np.zeros(OBSERVATION_SIZE, np.float32), np.zeros(POSE_SIZE)
     _observe_agent(TREE, _observation_workspace(TREE, len(biped.BODY_NAMES)), q, v, body_contact, env._rules,
-                   history, steps, target, out, pose)
+                   history, steps, steps, target, out, pose)
     return out
 
 

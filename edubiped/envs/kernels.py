@@ -63,6 +63,7 @@ DecisionOutput = namedtuple("DecisionOutput", [
     "touchdown_alternates",  # (N,) bool
     "touchdown_air_time",  # (N, 2) s: per foot, how long it was in the air if it touched down now, else 0
     "hip_pitch_velocity",  # (N, 2) rad/s
+    "clock_time",  # (N,) s on the gait clock (rewards.gait_phase): since the episode began or the skill switched
 ])
 
 @njit(cache=True)
@@ -91,7 +92,7 @@ def restart_kernel(tree_fields, agents, start_noise, q, v, body_contact, rules_f
         last_touchdown[k] = -1
         feet_before[k] = False
         foot_air_time[k] = 0.0
-        _observe_agent(tree, workspace, q[k], v[k], body_contact[k], rules, history[k], steps[k], target[k],
+        _observe_agent(tree, workspace, q[k], v[k], body_contact[k], rules, history[k], steps[k], 0, target[k],
                        obs[k], pose[k])
 
 
@@ -158,7 +159,8 @@ def _fell(pelvis_height, torso_up, non_foot_contact, rules, skill):
 
 @no_refcount_jit
 def _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace, blown_up_row, q, v, status,
-                   body_contact, history, steps, target, last_touchdown, feet_before, foot_air_time, obs, pose, agent_skill):
+                   body_contact, history, steps, target, last_touchdown, feet_before, foot_air_time, obs, pose, agent_skill,
+                   switch_step):
     """After the physics of a decision, for agents first..last-1: count the decision, record the
     pelvis position in ``history``, observe (``obs``, ``pose``), detect touchdowns, apply the
     termination rules and the time limit, and gather what the reward terms read (``out``, a
@@ -174,12 +176,15 @@ def _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace
         unstable[k] = status[k] != physics.OK
         steps[k] += 1
         time[k] = steps[k] * rules.control_dt
+        clock_steps = steps[k] - max(switch_step[k], 0)  # the gait clock restarts at a switch of skill
+        out.clock_time[k] = clock_steps * rules.control_dt
         for i in range(window):  # one decision older, the newest position last
             history[k, i, 0], history[k, i, 1] = history[k, i + 1, 0], history[k, i + 1, 1]
         history[k, window, 0], history[k, window, 1] = q[k, 0], q[k, 1]
         row = blown_up_row if unstable[k] else obs[k]  # a blown-up agent's observation goes to scratch
         average_velocity[k, 0], average_velocity[k, 1] = _observe_agent(
-            tree, workspace, q[k], v[k], body_contact[k], rules, history[k], steps[k], target[k], row, pose[k])
+            tree, workspace, q[k], v[k], body_contact[k], rules, history[k], steps[k], clock_steps, target[k], row,
+            pose[k])
         for side in range(2):  # the rates as the policy sees them (float32)
             hip_pitch_velocity[k, side] = row[AT.joint_velocity + hip_pitch[side]]
         left, right = body_contact[k, left_foot], body_contact[k, right_foot]
@@ -199,25 +204,27 @@ def _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace
 
 @njit(cache=True)
 def finish_agents_kernel(first, last, tree_fields, rules_fields, out_fields, q, v, status, body_contact,
-                         history, steps, target, last_touchdown, feet_before, foot_air_time, obs, pose, agent_skill):
+                         history, steps, target, last_touchdown, feet_before, foot_air_time, obs, pose, agent_skill,
+                         switch_step):
     """``_finish_agents`` for agents first..last-1 with a fresh workspace: it allocates nothing
     itself, so it runs without Numba's reference counting (``physics.compile``)."""
     workspace = _observation_workspace(Tree(*tree_fields), DecisionRules(*rules_fields).bodies.shape[0])
     _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace, np.empty(obs.shape[1], obs.dtype),
                    q, v, status, body_contact, history, steps, target, last_touchdown, feet_before, foot_air_time, obs, pose,
-                   agent_skill)
+                   agent_skill, switch_step)
 
 
 @njit(cache=True, parallel=True)
 def finish_agents_parallel_kernel(n_chunks, tree_fields, rules_fields, out_fields, q, v, status, body_contact,
-                                  history, steps, target, last_touchdown, feet_before, foot_air_time, obs, pose, agent_skill):
+                                  history, steps, target, last_touchdown, feet_before, foot_air_time, obs, pose, agent_skill,
+                                  switch_step):
     """``finish_agents_kernel`` for all agents, in ``n_chunks`` chunks spread over numba's threads.
     Compiled only when first used with several agents and threads, as the physics' parallel stepper."""
     n = q.shape[0]
     for chunk in prange(n_chunks):
         finish_agents_kernel(chunk * n // n_chunks, (chunk + 1) * n // n_chunks, tree_fields, rules_fields,
                              out_fields, q, v, status, body_contact, history, steps, target, last_touchdown,
-                             feet_before, foot_air_time, obs, pose, agent_skill)
+                             feet_before, foot_air_time, obs, pose, agent_skill, switch_step)
 
 
 @njit(cache=True)
@@ -232,7 +239,7 @@ def reward_kernel(rules_fields, out_fields, actions, target, pose, episode_retur
         pelvis_height=pose[:, POSE.pelvis_position + 2], pelvis_lateral=pose[:, POSE.pelvis_position + 1],
         feet_contact=out.feet_contact, touchdown_alternates=out.touchdown_alternates,
         touchdown_air_time=out.touchdown_air_time, swing_seconds=rules.swing_seconds, gait_period=rules.gait_period,
-        hip_pitch_velocity=out.hip_pitch_velocity, actions=actions, time_alive=out.time,
+        hip_pitch_velocity=out.hip_pitch_velocity, actions=actions, time_alive=out.time, clock_time=out.clock_time,
         terminated=out.fell, height_threshold=rules.height_threshold, episode_seconds=rules.episode_seconds)
     reward, weighted = out.reward, out.weighted_terms
     rewards.skill_weighted_sum(rules.term_positions, rules.skill_term_rows, rules.skill_term_weights,

@@ -51,8 +51,8 @@ OBSERVATION_SIZE = sum(size for _, size, _, _, _ in OBSERVATION_LAYOUT)
 #: policies trained without one keep their observation. The phase φ = t / P mod 1 (t the time alive,
 #: P the period) is what the ``gait_contact`` reward term reads: the left foot swings for φ in
 #: [0, swing_seconds / P), the right foot half a period later.
-CLOCK_PART = ("gait_clock", 2, "sin and cos of the gait clock's phase 2π t / gait_period (only with "
-              "env.gait_period > 0)", "-", "1")
+CLOCK_PART = ("gait_clock", 2, "sin and cos of the gait clock's phase 2π t / gait_period, t since the "
+              "episode began or the skill last switched (only with env.gait_period > 0)", "-", "1")
 CLOCK_AT = OBSERVATION_SIZE  # where the clock's sin and cos lie, when there is one
 CLOCK_SLICE = slice(CLOCK_AT, CLOCK_AT + CLOCK_PART[1])
 
@@ -193,8 +193,9 @@ def _average_velocity(history, steps, window, control_dt):
 
 
 @no_refcount_jit  # compiled once, not inlined: both restart_kernel and _finish_agents call it
-def _observe_agent(tree, workspace, q, v, body_contact, rules, history, steps, target, out, pose):
-    """Fill one agent's whole observation row and pose row; returns its average velocity v̄."""
+def _observe_agent(tree, workspace, q, v, body_contact, rules, history, steps, clock_steps, target, out, pose):
+    """Fill one agent's whole observation row and pose row; returns its average velocity v̄.
+    ``steps``: decisions in the episode; ``clock_steps``: since the gait clock started."""
     _observe_body(tree, workspace, q, v, rules, out, pose)
     average_x, average_y = _average_velocity(history, steps, rules.window, rules.control_dt)
     out[AT.average_velocity] = average_x
@@ -203,7 +204,7 @@ def _observe_agent(tree, workspace, q, v, body_contact, rules, history, steps, t
     for j in range(rules.bodies.shape[0]):
         out[AT.ground_contact + j] = body_contact[rules.bodies[j]]
     if rules.gait_period > 0.0:
-        angle = 2.0 * math.pi * gait_phase(steps * rules.control_dt, rules.gait_period)
+        angle = 2.0 * math.pi * gait_phase(clock_steps * rules.control_dt, rules.gait_period)
         out[CLOCK_AT] = math.sin(angle)
         out[CLOCK_AT + 1] = math.cos(angle)
     return average_x, average_y

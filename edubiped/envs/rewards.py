@@ -43,6 +43,7 @@ class RewardState(NamedTuple):
     hip_pitch_velocity: np.ndarray  # (N, 2) rad/s: left, right hip pitch rates
     actions: np.ndarray  # (N, nu) in [-1, 1]
     time_alive: np.ndarray  # (N,) s since the episode began
+    clock_time: np.ndarray  # (N,) s on the gait clock: since the episode began or the skill last switched
     terminated: np.ndarray  # (N,) bool: ended early this step (fell)
     height_threshold: float  # m: the pelvis height under which the height penalty starts
     episode_seconds: float  # s: the time limit, to scale the time-alive bonus
@@ -62,7 +63,7 @@ def standing_state(n, **fields):
         pelvis_forward=np.ones(n), pelvis_height=np.full(n, 0.95), pelvis_lateral=np.zeros(n),
         feet_contact=np.ones((n, 2), bool), touchdown_alternates=np.zeros(n, bool),
         touchdown_air_time=np.zeros((n, 2)), hip_pitch_velocity=np.zeros((n, 2)), actions=np.zeros((n, 14)),
-        time_alive=np.zeros(n), terminated=np.zeros(n, bool), height_threshold=0.8, episode_seconds=30.0,
+        time_alive=np.zeros(n), clock_time=np.zeros(n), terminated=np.zeros(n, bool), height_threshold=0.8, episode_seconds=30.0,
         swing_seconds=0.4, gait_period=0.0)
     unknown = set(fields) - set(state)
     if unknown:
@@ -93,6 +94,14 @@ def reward_term(function):
 def velocity(s, k):
     """E_v = -|v̄_x - v̂|: match the target speed (m/s) with the averaged forward velocity."""
     return -abs(s.average_velocity[k, 0] - s.target_velocity[k])
+
+
+@reward_term
+def lateral_velocity(s, k):
+    """-|v̄_y|: the averaged sideways velocity (m/s), which E_v leaves free.
+
+    In the stand's reward, so that it stays where it stands instead of stepping aside."""
+    return -abs(s.average_velocity[k, 1])
 
 
 @reward_term
@@ -140,9 +149,11 @@ def flight(s, k):
 
 
 @njit(cache=True, inline="always")
-def gait_phase(time_alive, gait_period):
-    """φ = t / P mod 1: where in its stride of P s (gait_period) the gait clock is after t s alive."""
-    return (time_alive / gait_period) % 1.0
+def gait_phase(clock_time, gait_period):
+    """φ = t / P mod 1: where in its stride of P s (gait_period) the gait clock is t s after it started
+    (the episode's start, or the last switch of skill: a walk begun from a stand starts its stride
+    as at an episode's start)."""
+    return (clock_time / gait_period) % 1.0
 
 
 @reward_term
@@ -153,7 +164,7 @@ def gait_contact(s, k):
     Reward Composition") in its simplest, binary form: it sets the cadence to 1 / P strides a second."""
     if s.gait_period <= 0.0:
         return 0.0
-    phase = gait_phase(s.time_alive[k], s.gait_period)
+    phase = gait_phase(s.clock_time[k], s.gait_period)
     swing_share = s.swing_seconds / s.gait_period
     total = 0.0
     for side in range(2):
@@ -252,9 +263,10 @@ PAPER_WALK = {"velocity": 1.0, "upright": 1.0, "forward": 0.5, "phase_bonus": 0.
 #: weighs 2: with 1 a walk that balances in 3M steps goes 0.46 m/s, with 2 0.57 (k14, k15 there).
 WALK = {**{name: weight for name, weight in PAPER_WALK.items() if name != "phase_bonus"},
         "velocity": 2.0, "deviation": 0.5, "air_time": 2.0, "flight": 1.0, "gait_contact": 1.0}
-#: The stand policy's reward (paper listing, section 5.2.2).
-STAND = {"upright": 1.0, "forward": 0.5, "time_alive": 1.0, "velocity": 1.0, "effort": 0.05,
-         "height": 1.0, "termination": 1.0}
+#: The stand policy's reward (paper listing, section 5.2.2), and the sideways velocity: without it
+#: a stand trained beside the clock walker stepped aside at 0.26 m/s (docs/results.md, "ws-1").
+STAND = {"upright": 1.0, "forward": 0.5, "time_alive": 1.0, "velocity": 1.0, "lateral_velocity": 1.0,
+         "effort": 0.05, "height": 1.0, "termination": 1.0}
 #: The reward compositions by name: ``[env] reward = "paper_walk"`` picks one (a table of weights
 #: gives any other).
 COMPOSITIONS = {"walk": WALK, "paper_walk": PAPER_WALK, "stand": STAND}

@@ -26,7 +26,7 @@ from edubiped.envs.kernels import (
     DecisionOutput, DecisionRules, begin_decision_kernel, finish_agents_kernel, finish_agents_parallel_kernel,
     restart_kernel, reward_kernel,
 )
-from edubiped.envs.observations import OBSERVATION_SLICES, POSE, POSE_SIZE, POSE_SLICES, observation_size
+from edubiped.envs.observations import CLOCK_SLICE, OBSERVATION_SLICES, POSE, POSE_SIZE, POSE_SLICES, observation_size
 from edubiped.envs.skills import PER_SKILL_ENV_KEYS, check_skill
 from physics.compile import entry_point
 
@@ -205,7 +205,8 @@ class BipedVecEnv:
             weighted_terms=np.zeros((len(term_positions), n)), fell=np.zeros(n, bool),
             unstable=np.zeros(n, bool), truncated=np.zeros(n, bool), done=np.zeros(n, bool),
             time=np.zeros(n), average_velocity=np.zeros((n, 2)), feet_contact=np.zeros((n, 2), bool),
-            touchdown_alternates=np.zeros(n, bool), touchdown_air_time=np.zeros((n, 2)), hip_pitch_velocity=np.zeros((n, 2)))
+            touchdown_alternates=np.zeros(n, bool), touchdown_air_time=np.zeros((n, 2)), hip_pitch_velocity=np.zeros((n, 2)),
+            clock_time=np.zeros(n))
         self._rules_fields, self._out_fields = tuple(self._rules), tuple(self._out)
 
     # -- state ----------------------------------------------------------------------------------
@@ -308,7 +309,8 @@ class BipedVecEnv:
         self.total_steps += self.num_envs
         agents_args = (self._tree_fields, self._rules_fields, self._out_fields, scene.q, scene.v, scene.status,
                        scene.body_contact, self._history, self._steps, self._target, self._last_touchdown,
-                       self._feet_before, self._foot_air_time, self._obs, self._pose, self.agent_skill)
+                       self._feet_before, self._foot_air_time, self._obs, self._pose, self.agent_skill,
+                       self._switch_step)
         threads = numba.get_num_threads()
         # Few agents: one thread. Right after the physics' parallel region a second one costs more
         # than it saves (8 agents: 25 µs serial, 36 µs in chunks on 2 threads; even at 16).
@@ -508,9 +510,12 @@ class BipedVecEnv:
 
     def observation(self):
         """The agents' observations now, with the target speed as it is now: what the last step
-        returned, but with the target speed entry of agents whose target changed since (a switch)."""
+        returned, but with the target speed entry of agents whose target changed since (a switch),
+        and the gait clock at phase 0 for those that switched skill at this decision."""
         obs = self._obs.copy()
         obs[:, OBSERVATION_SLICES["target_velocity"]] = self._target[:, None]
+        if self.config["gait_period"] > 0.0:  # and the gait clock, restarted for those that switched now
+            obs[self._switch_step == self._steps, CLOCK_SLICE] = (0.0, 1.0)  # sin, cos of phase 0
         return obs
 
     @property
