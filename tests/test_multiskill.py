@@ -310,6 +310,7 @@ def test_a_skills_policy_is_exported_from_a_multi_skill_run_and_acts_the_same(tm
     from edubiped.rl.multiskill import export_skill_policy
 
     multiskill.train_multiskill_run(tiny_config("ppo.max_steps=256"), tmp_path / "both", echo=lambda line: None)
+    assert (tmp_path / "both" / "plots" / "skills.png").stat().st_size > 0  # the curves, per skill and policy
     export_skill_policy(tmp_path / "both", tmp_path / "stand.pt", "stand", checkpoint="latest")
     exported, in_run = load_policy(tmp_path / "stand.pt"), multiskill.load_skill_policies(tmp_path / "both")["stand"]
     obs = np.random.default_rng(0).normal(size=(5, in_run.metadata["obs_dim"])).astype(np.float32)

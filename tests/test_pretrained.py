@@ -36,19 +36,20 @@ def test_a_skill_without_a_shipped_policy_is_one_line():
 
 
 def test_the_short_acceptance_run():
-    """3 seeds x 3 s (switching 60 s): the shipped walk stays up and moves on, the stand stays up, the
-    switching biped stays up (the full run, 10 seeds x 20 s: docs/results.md)."""
-    result = CliRunner().invoke(main, ["evaluate", "--pretrained", "--episodes", "3", "--seconds", "3", "--json"])
+    """3 seeds x 5 s (switching 60 s): the shipped walk stays up and moves on, the stand stays up, the
+    switching biped stays up (the full run, 10 seeds x 20 s: docs/results.md). 5 s: at one stride a
+    second, 3 s hold only one stride of the foot that starts second."""
+    result = CliRunner().invoke(main, ["evaluate", "--pretrained", "--episodes", "3", "--seconds", "5", "--json"])
     assert result.exit_code == 0, result.output
     report = json.loads(result.output)
     walk = report["walk"]
     assert walk["shipped"] and walk["survived"] == 3 and walk["mean_forward_speed"] > 0.5
     assert walk["checks"]["survive 3 of 3"] and 0.9 < walk["gait"]["pelvis_height_ratio"] < 1.05
-    # the gait: walking, not hopping, at about one stride a second (3 s: 2.5% both feet up, 1.16 strides/s)
+    # the gait: walking, not hopping, at about one stride a second (5 s: 0.7% both feet up, 1.00 strides/s)
     assert walk["checks"]["both feet up under 5% of the time"] and walk["checks"]["0.7-1.3 strides per second per foot"]
     assert set(walk["checks"]) >= {"pelvis at 90% of standing or more", "both feet up under 5% of the time",
                                    "0.7-1.3 strides per second per foot"}
-    assert report["stand"]["survived"] == 3 and report["stand"]["mean_abs_velocity"] < 0.5  # 3 s: still settling
+    assert report["stand"]["survived"] == 3 and report["stand"]["mean_abs_velocity"] < 0.5  # 5 s: still settling
     assert report["stand_pushed"]["survived"] >= 2
     assert report["switching"]["passed"] and report["switching"]["switches"] >= 3 * 60 / 4
 

@@ -640,6 +640,13 @@ def train_multiskill_run(config, run_dir, resume=False, initialize_from=None, ec
             signal.signal(signal.SIGTERM, previous_handler)
         env.close()
         metrics.close()
+    if make_plots_at_end and metrics.rows:
+        try:
+            from edubiped.rl.plots import make_plots
+
+            make_plots(run_dir)
+        except Exception as error:  # a plotting problem must not lose a finished training
+            echo(f"warning: plots not made ({error})")
     return trainer
 
 

@@ -86,4 +86,12 @@ def make_plots(run_dir):
               f"{run_dir.name}: speed", out / "speed.png"),
         _curriculum(rows, f"{run_dir.name}: curriculum", out / "curriculum.png"),
     ]
+    # a multi-skill run's columns are per skill and per policy, "walk/speed_error" (rl.multiskill)
+    names = sorted({k.split("/")[0] for r in rows for k in r if k.endswith("/speed_error") or k.endswith("/policy_loss")})
+    if names:
+        per_name = ["speed_error", "mean_reward", "policy_loss", "value_loss", "approx_kl", "explained_variance",
+                    "action_std", "learning_rate"]
+        written.append(_grid(rows, ["mean_return", "mean_length", "falls", "switches"]
+                             + [f"{name}/{key}" for key in per_name for name in names],
+                             f"{run_dir.name}: each skill and policy", out / "skills.png", columns=4))
     return [p for p in written if p is not None]
