@@ -201,6 +201,10 @@ def test_initialize_from_copies_weights(tmp_path):
     result = train(runner, tmp_path, "--run-id", "dst", "--max-steps", "512", "--initialize-from", "src")
     assert result.exit_code == 0 and "initialised" in result.output
     assert load_checkpoint(tmp_path / "dst" / "checkpoints" / "latest.pt")["env_steps"] == 512
+    other = train(runner, tmp_path, "--run-id", "wider", "--max-steps", "512", "--initialize-from", "src",
+                  "--set", "ppo.hidden_units=48")  # a network of another shape: one line, saying what fits
+    assert other.exit_code != 0 and "holds a network of 2 layers of 32, this one has 2 of 48: add --set " \
+        "ppo.num_layers=2 --set ppo.hidden_units=32" in other.output and "Traceback" not in other.output
 
 
 def test_bench_train_json():

@@ -382,10 +382,12 @@ def test_a_linear_sigma_schedule_runs_over_the_runs_steps_for_every_policy():
 
 
 def test_each_policy_may_have_its_own_ppo_keys_and_run_wide_keys_are_refused():
+    from edubiped.rl.checkpoints import network_shape
+
     trainer = tiny_trainer("multiskill.policy_ppo={stand={num_layers=2, hidden_units=8, num_epoch=2}}")
     stand, walk = (trainer.policies[trainer.names.index(name)] for name in ("stand", "walk"))
-    assert multiskill.network_shape(stand.model.state_dict()) == (2, 8) and stand.ppo["num_epoch"] == 2
-    assert multiskill.network_shape(walk.model.state_dict()) == (1, 16) and walk.ppo["num_epoch"] == 3
+    assert network_shape(stand.model.state_dict()) == (2, 8) and stand.ppo["num_epoch"] == 2
+    assert network_shape(walk.model.state_dict()) == (1, 16) and walk.ppo["num_epoch"] == 3
     for bad, message in (("{jump={num_layers=2}}", r"policy_ppo names 'jump', which is not a policy of this run; "
                                                    r"valid: stand, walk"),
                          ("{stand={gamma=0.9}}", r"policy_ppo.stand.gamma: gamma is the run's, one for every policy"),
@@ -424,7 +426,7 @@ def test_a_policy_without_a_clock_starts_a_clocked_run_acting_as_before(tmp_path
     with pytest.raises(CheckpointError, match=r"expects observations of size 120, but this env gives 118 \(it was "
                                               r"trained with env.gait_period = 1: add --set env.gait_period=1\)"):
         check_compatible({"obs_dim": 120, "act_dim": 14, "config": {"env": {"gait_period": 1.0}}}, 118, 14, path="x")
-    with pytest.raises(CheckpointError, match=r"holds a network of 1 layers of 16, policy 'stand' has 2 of 8: set "
+    with pytest.raises(CheckpointError, match=r"holds a network of 1 layers of 16, this one has 2 of 8: set "
                                               r"multiskill.policy_ppo.stand = \{num_layers = 1, hidden_units = 16\}"):
         multiskill.train_multiskill_run(tiny_config("env.gait_period=1.0", "multiskill.policy_ppo={stand={num_layers=2, "
                                                     "hidden_units=8}}"), tmp_path / "other-shape",

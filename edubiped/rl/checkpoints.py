@@ -69,6 +69,21 @@ def check_compatible(checkpoint, obs_dim, act_dim, skill=None, path="checkpoint"
         raise CheckpointError(f"{path} was trained for skill {checkpoint['skill']!r}, not {skill!r}")
 
 
+def network_shape(model_state):
+    """(hidden layers, units per layer) of an ActorCritic's actor, from its state_dict."""
+    weights = [tensor for key, tensor in model_state.items() if key.startswith("actor_mean.") and key.endswith(".weight")]
+    return len(weights) - 1, int(weights[0].shape[0])  # the last is the head
+
+
+def check_network(model_state, model, path, fix):
+    """Refuse weights (``model_state``) for a network of another shape than ``model``, in one line
+    that ends with ``fix(layers, units)``: how to configure a network that fits them."""
+    theirs, ours = network_shape(model_state), network_shape(model.state_dict())
+    if theirs != ours:
+        raise CheckpointError(f"{path} holds a network of {theirs[0]} layers of {theirs[1]}, this one has "
+                              f"{ours[0]} of {ours[1]}: {fix(*theirs)}")
+
+
 def add_clock_inputs(state, obs_dim):
     """A policy trained without a gait clock, made to read an observation with one: the clock's
     sin and cos (the observation's last two values, ``edubiped.envs.observations.CLOCK_PART``) join

@@ -515,12 +515,6 @@ def load_skill_policies(path_or_run, checkpoint="latest", results_dir="results",
     return {skill: loaded[names[p]] for skill, p in zip(table["skills"], policy_of_skill(table))}
 
 
-def network_shape(model_state):
-    """(hidden layers, units per layer) of an ActorCritic's actor, from its state_dict."""
-    weights = [tensor for key, tensor in model_state.items() if key.startswith("actor_mean.") and key.endswith(".weight")]
-    return len(weights) - 1, int(weights[0].shape[0])  # the last is the head
-
-
 def initialize_policies(trainer, sources, results_dir="results"):
     """Start policies from trained weights and normalisers (their optimisers and counters start
     afresh): each of ``sources`` is ``POLICY=RUN``, RUN a single-skill run (or its ``.pt``) or a
@@ -548,11 +542,8 @@ def initialize_policies(trainer, sources, results_dir="results"):
         checkpoints.check_compatible(dict(data, obs_dim=state["obs_dim"]), trainer.obs_dim, trainer.act_dim,
                                      path=str(path))
         policy = trainer.policies[trainer.names.index(name)]
-        theirs, ours = network_shape(state["model"]), network_shape(policy.model.state_dict())
-        if theirs != ours:
-            raise CheckpointError(f"{path} holds a network of {theirs[0]} layers of {theirs[1]}, policy {name!r} has "
-                                  f"{ours[0]} of {ours[1]}: set multiskill.policy_ppo.{name} = {{num_layers = "
-                                  f"{theirs[0]}, hidden_units = {theirs[1]}}}")
+        checkpoints.check_network(state["model"], policy.model, path, lambda layers, units: (
+            f"set multiskill.policy_ppo.{name} = {{num_layers = {layers}, hidden_units = {units}}}"))
         policy.load_state_dict(state, weights_only=True)
         loaded[name] = path
     return loaded

@@ -29,8 +29,8 @@ from curriculum import Curriculum, CurriculumMonitor
 from edubiped import config as config_module
 from edubiped.biped.gait import GaitRecorder
 from edubiped.files import RESUME_HINT, atomic_write_text
-from edubiped.rl.checkpoints import (add_clock_inputs, check_compatible, find_checkpoint, load_checkpoint,
-                                     load_policy, save_checkpoint)
+from edubiped.rl.checkpoints import (add_clock_inputs, check_compatible, check_network, find_checkpoint,
+                                     load_checkpoint, load_policy, save_checkpoint)
 from edubiped.rl.events import EventMirror
 from edubiped.rl.metrics import MetricsLog
 from edubiped.rl.ppo import PPOTrainer
@@ -203,6 +203,8 @@ def train_run(config, run_dir, resume=False, initialize_from=None, echo=print, m
             path = find_checkpoint(initialize_from, "latest", run_dir.parent)
             checkpoint = add_clock_inputs(load_checkpoint(path), trainer.obs_dim)  # a clockless policy may start a clocked run
             check_compatible(checkpoint, trainer.obs_dim, trainer.act_dim, skill, path=str(path))
+            check_network(checkpoint["model"], trainer.model, path, lambda layers, units: (
+                f"add --set ppo.num_layers={layers} --set ppo.hidden_units={units}"))
             trainer.load_state_dict(checkpoint, weights_only=True)
             echo(f"initialised weights and normaliser from {path}")
 
