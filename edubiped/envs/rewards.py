@@ -63,8 +63,8 @@ def standing_state(n, **fields):
         pelvis_forward=np.ones(n), pelvis_height=np.full(n, 0.95), pelvis_lateral=np.zeros(n),
         feet_contact=np.ones((n, 2), bool), touchdown_alternates=np.zeros(n, bool),
         touchdown_air_time=np.zeros((n, 2)), hip_pitch_velocity=np.zeros((n, 2)), actions=np.zeros((n, 14)),
-        time_alive=np.zeros(n), clock_time=np.zeros(n), terminated=np.zeros(n, bool), height_threshold=0.8, episode_seconds=30.0,
-        swing_seconds=0.4, gait_period=0.0)
+        time_alive=np.zeros(n), clock_time=np.zeros(n), terminated=np.zeros(n, bool), height_threshold=0.8,
+        episode_seconds=30.0, swing_seconds=0.4, gait_period=0.0)
     unknown = set(fields) - set(state)
     if unknown:
         raise ValueError(f"unknown RewardState field(s) {sorted(unknown)}; valid: {', '.join(RewardState._fields)}")
@@ -263,8 +263,9 @@ PAPER_WALK = {"velocity": 1.0, "upright": 1.0, "forward": 0.5, "phase_bonus": 0.
 #: weighs 2: with 1 a walk that balances in 3M steps goes 0.46 m/s, with 2 0.57 (k14, k15 there).
 WALK = {**{name: weight for name, weight in PAPER_WALK.items() if name != "phase_bonus"},
         "velocity": 2.0, "deviation": 0.5, "air_time": 2.0, "flight": 1.0, "gait_contact": 1.0}
-#: The stand policy's reward (paper listing, section 5.2.2), and the sideways velocity: without it
-#: a stand trained beside the clock walker stepped aside at 0.26 m/s (docs/results.md, "ws-1").
+#: The stand policy's reward (paper listing, section 5.2.2), and the sideways velocity, which E_v
+#: leaves free. Not enough alone: stands trained beside the clock walker drifted aside at 0.26 m/s
+#: without it, 0.23 with it (docs/results.md, "The shipped biped": ws-1, ws-2).
 STAND = {"upright": 1.0, "forward": 0.5, "time_alive": 1.0, "velocity": 1.0, "lateral_velocity": 1.0,
          "effort": 0.05, "height": 1.0, "termination": 1.0}
 #: The reward compositions by name: ``[env] reward = "paper_walk"`` picks one (a table of weights
