@@ -49,8 +49,8 @@ OBSERVATION_LAYOUT = [
 OBSERVATION_SIZE = sum(size for _, size, _, _, _ in OBSERVATION_LAYOUT)
 #: The one optional part, after the others: only with a gait clock (``env.gait_period`` > 0), so that
 #: policies trained without one keep their observation. The phase φ = t / P mod 1 (t the time since
-#: the episode began or the skill last switched, P the period) is what the ``gait_contact`` reward term reads: the left foot swings for φ in
-#: [0, swing_seconds / P), the right foot half a period later.
+#: the episode began or the skill last switched, P the period) is what the ``gait_contact`` reward
+#: term reads: the left foot swings for φ in [0, swing_seconds / P), the right foot half a period later.
 CLOCK_PART = ("gait_clock", 2, "sin and cos of the gait clock's phase 2π t / gait_period, t since the "
               "episode began or the skill last switched (only with env.gait_period > 0)", "-", "1")
 CLOCK_AT = OBSERVATION_SIZE  # where the clock's sin and cos lie, when there is one

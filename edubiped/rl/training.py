@@ -201,7 +201,8 @@ def train_run(config, run_dir, resume=False, initialize_from=None, echo=print, m
         config_module.write_toml(config, run_dir / "config.toml")
         if initialize_from is not None:
             path = find_checkpoint(initialize_from, "latest", run_dir.parent)
-            checkpoint = add_clock_inputs(load_checkpoint(path), trainer.obs_dim)  # a clockless policy may start a clocked run
+            # a policy trained without a gait clock may start a run with one
+            checkpoint = add_clock_inputs(load_checkpoint(path), trainer.obs_dim)
             check_compatible(checkpoint, trainer.obs_dim, trainer.act_dim, skill, path=str(path))
             check_network(checkpoint["model"], trainer.model, path, lambda layers, units: (
                 f"add --set ppo.num_layers={layers} --set ppo.hidden_units={units}"))
