@@ -133,3 +133,14 @@ def test_initialize_from_names_a_policy_of_the_arms(tmp_path):
     train_run(load_config("walk", [*MULTISKILL_TINY, "ppo.max_steps=128"]), tmp_path / "w", echo=lambda line: None)
     latest = tmp_path / "w" / "checkpoints" / "latest.pt"
     assert initial_checkpoints(single, [str(tmp_path / "w")], tmp_path) == {arm: {"": latest} for arm in single}
+
+
+def test_eval_rows_keep_their_counts_exact_when_rewritten(tmp_path):
+    """Every slice rewrites eval.csv from the rows read back (as floats): a count of 7 digits stays
+    the integer it was, not 1.01581e+06."""
+    from edubiped.rl.experiment import _read_rows, _write_rows
+
+    path = tmp_path / "eval.csv"
+    _write_rows(path, [{"env_steps": 1015808, "mean_forward_speed": 0.7391234567}], ("env_steps", "mean_forward_speed"))
+    _write_rows(path, _read_rows(path), ("env_steps", "mean_forward_speed"))
+    assert path.read_text().splitlines()[1] == "1015808,0.739123"

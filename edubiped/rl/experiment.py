@@ -110,6 +110,8 @@ def _read_rows(path):
 def _write_rows(path, rows, columns):
     def cell(row, column):  # a column an older file lacks is NaN
         value = row.get(column, math.nan)
+        if isinstance(value, float) and value.is_integer() and abs(value) < 2**53:
+            return str(int(value))  # counts read back as floats: 1003520, not 1.00352e+06 (.6g rounds 7 digits)
         return f"{value:.6g}" if isinstance(value, float) else str(value)
 
     lines = [",".join(columns)] + [",".join(cell(row, c) for c in columns) for row in rows]
