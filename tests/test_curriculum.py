@@ -393,3 +393,14 @@ def test_intermittent_help_is_whole_in_a_share_of_the_windows_and_drawn_the_same
     assert np.array_equal(again.scales(np.full(64, 7.2)), g.scales(np.full(64, 7.2)))
     last = controller(4, help_windows=0.5, lessons=[0.0])
     assert np.all(last.scales(np.full(4, 1.0)) == 0.0)  # the last lesson: none
+
+
+def test_the_forward_speed_the_assistant_reads_is_row_0_of_the_root_rotation_times_its_velocity():
+    from curriculum.assistant import root_heading_and_velocity, root_rotation
+
+    rng = np.random.default_rng(0)
+    q, v = rng.normal(size=(32, 7)), rng.normal(size=(32, 6))
+    q[:, 3:7] /= np.linalg.norm(q[:, 3:7], axis=1, keepdims=True)
+    forward, height = root_heading_and_velocity(q, v)
+    assert np.allclose(forward, np.einsum("ij,ij->i", root_rotation(q)[:, 0], v[:, 3:6]), atol=1e-12)
+    assert np.array_equal(height, q[:, 2])
