@@ -9,14 +9,16 @@ falls, how fast the push moves it and how hard the assistant works.
 Run it:
 
     python examples/does_the_help_hold_it_up.py                       # the shipped walk config
-    python examples/does_the_help_hold_it_up.py --set curriculum.max_torque=300 \\
-        --set curriculum.balance_stiffness=800 --set curriculum.balance_damping=80   # the first design
+    python examples/does_the_help_hold_it_up.py --set curriculum.balance_stiffness=2000 \
+        --set curriculum.balance_damping=200                          # the second design's torque
 
-What you should see (measured 2026-12-16 on the dev machine, 16 agents, 12 s): with the first
-design's gains (800 N m/rad, capped at 300 N m) the biped falls every 3.3 s when it holds still (the
-forward push topples it; 48 falls) and every 1.9 s under the untrained policy (90 falls); with the
-shipped gains (2000 N m/rad up to 1000 N m) none falls holding still, one under the untrained
-policy, which the push moves along at about 0.35 m/s.
+What you should see (measured 2026-12-17 on the dev machine, 16 agents, 12 s): walk.toml's first
+lesson holds nothing up by design (no balancing torque, only the push forward: docs/curriculum.md),
+and its push, 100 N at rest, topples a biped that holds still every 1.4 s (128 falls) and one under
+the untrained policy every 1.1 s (163; half the push, session 10's: every 2.2 and 1.2 s). With the
+second design's torque (2000 N m/rad up to 1000 N m) none falls, and the push moves the untrained
+policy along at about 0.3 m/s: that help holds it up, and the policy learned to lean on it
+(docs/results.md).
 --quick runs 4 agents for 2 s (the test suite's run).
 """
 import argparse

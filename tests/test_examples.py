@@ -169,15 +169,21 @@ def test_assisted_and_alone():
 
 
 def test_does_the_help_hold_it_up():
-    out = run("does_the_help_hold_it_up.py", "--quick")
-    (max_torque,) = numbers(rf"max_torque {NUMBER}", out)
-    rows = {line.split()[0]: [float(x) for x in line.split()[1:]] for line in out.splitlines()
-            if re.match(r"0\.(00|37)\s", line)}
-    assert set(rows) == {"0.00", "0.37"}, out
-    for sigma, (falls, time_to_fall, speed, torque, force) in rows.items():
-        assert 0 <= falls <= 8 and -0.5 < speed < 1.5 and 0 <= torque <= max_torque and force >= 0, (sigma, out)
-        assert falls == 0 or 0 < time_to_fall <= 2.0
-    assert rows["0.00"][0] == 0, out  # the first lesson holds a biped that holds still up (walk.toml's gains)
+    def table(*overrides):
+        out = run("does_the_help_hold_it_up.py", "--quick", *overrides)
+        (max_torque,) = numbers(rf"max_torque {NUMBER}", out)
+        rows = {line.split()[0]: [float(x) for x in line.split()[1:]] for line in out.splitlines()
+                if re.match(r"0\.(00|37)\s", line)}
+        assert set(rows) == {"0.00", "0.37"}, out
+        for sigma, (falls, time_to_fall, speed, torque, force) in rows.items():
+            assert 0 <= falls <= 8 and -0.5 < speed < 1.5 and 0 <= torque <= max_torque and force >= 0, (sigma, out)
+            assert falls == 0 or 0 < time_to_fall <= 2.0
+        return rows, out
+
+    rows, out = table()
+    assert rows["0.00"][0] > 0 and rows["0.00"][3] == 0, out  # walk.toml: no torque, the push topples a still biped
+    rows, out = table("--set", "curriculum.balance_stiffness=2000", "--set", "curriculum.balance_damping=200")
+    assert rows["0.00"][0] == 0 and rows["0.37"][0] == 0, out  # a balancing torque holds it up
 
 
 def test_walk_backwards_is_one_more_skill():
