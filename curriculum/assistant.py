@@ -62,8 +62,8 @@ def safety_net_targets(R, dead_zone):
 def root_heading_and_velocity(q, v):
     """Per agent: the root's world forward velocity ẋ (m/s) and height z (m), from q (N, nq) with
     the root's quaternion at 3:7 and v (N, nv) with its body-frame linear velocity at 3:6:
-    ẋ = row 0 of R(quat) · v_lin, the row written out (the whole matrix of ``root_rotation`` cost a
-    tenth of an env step, for one row of it)."""
+    ẋ = row 0 of R(quat) · v_lin, the row written out (the whole matrix of ``root_rotation``, for one
+    row of it, cost about 5% of an env step under cProfile)."""
     w, x, y, z = q[:, 3], q[:, 4], q[:, 5], q[:, 6]
     vx, vy, vz = v[:, 3], v[:, 4], v[:, 5]
     return (1 - 2 * (y * y + z * z)) * vx + 2 * (x * y - w * z) * vy + 2 * (x * z + w * y) * vz, q[:, 2]
