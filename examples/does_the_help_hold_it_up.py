@@ -9,7 +9,7 @@ falls, how fast the push moves it and how hard the assistant works.
 Run it:
 
     python examples/does_the_help_hold_it_up.py                       # the shipped walk config
-    python examples/does_the_help_hold_it_up.py --set curriculum.balance_stiffness=2000 \
+    python examples/does_the_help_hold_it_up.py --set curriculum.balance_stiffness=2000 \\
         --set curriculum.balance_damping=200                          # the second design's torque
 
 What you should see (measured 2026-12-17 on the dev machine, 16 agents, 12 s): walk.toml's first
