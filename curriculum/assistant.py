@@ -18,10 +18,10 @@ less θ₀), so that the policy keeps its own balance and the help only stops a 
 
 These are the physics' *body servo* on the pelvis (``physics.simulate.body_servo``): a stable PD
 evaluated at every physics sub-step, implicit in the end-of-step velocity, never a force held over a
-whole decision (which blew a simulation up, measured in the anchors). The assistant only sets the servo's targets and gains before each decision; which
-of D_p and D_r applies is chosen from the forward speed at the decision's start. ``applied`` is the
-wrench the servo applied at the last sub-step, per agent (world torque, then force): for logging and
-the viewer's arrows.
+whole decision (held over a decision, such a force blew a simulation up). The assistant only sets
+the servo's targets and gains before each decision; which of D_p and D_r applies is chosen from the
+forward speed at the decision's start. ``applied`` is the wrench the servo applied at the last
+sub-step, per agent (world torque, then force): for logging and the viewer's arrows.
 
 The pelvis must be the model's floating root (its pose is read straight from q).
 """

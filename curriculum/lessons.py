@@ -49,8 +49,8 @@ def _in(low, high, low_open=False):
 #: The ``[curriculum]`` keys: (type, default, check, what is valid). Gains are at scale 1 (the first
 #: lesson): strong enough that the first lesson holds the untrained biped up (800 N m/rad capped at
 #: 300 N m did not: docs/results.md, examples/does_the_help_hold_it_up.py). The paper gives no T, k,
-#: z or L; the defaults are the first design's (time-alive milestones of 3 s), and walk.toml sets
-#: its own (milestones of distance), with the measurements behind them.
+#: z or L; the defaults are milestones of T = 3 s of progress, half time alive and half distance
+#: (w = 0.5), and walk.toml sets its own (milestones of distance), with the measurements behind them.
 CURRICULUM_KEYS = {
     "enabled": (bool, False, None, "true or false (the shipped walk, stand and paper configs turn it on)"),
     "lessons": (object, [1.0, 0.6, 0.35, 0.2, 0.1, 0.0], _lessons,

@@ -12,7 +12,7 @@ and observation normaliser) as a callable from an observation of the Gymnasium e
     obs, reward, terminated, truncated, info = env.step(walk(obs))
 
 ``acceptance(...)`` runs the shipped policies unassisted, deterministic, one episode per seed, and
-checks issue 14's figures (walk at 1.0 m/s for 20 s: at least 9 of 10 without a fall, mean forward
+checks the acceptance figures (walk at 1.0 m/s for 20 s: at least 9 of 10 without a fall, mean forward
 speed within ±20%, sideways drift under 1 m; stand for 20 s: 10 of 10, mean |velocity| under
 0.1 m/s), with the gait figures of the walk (``edubiped.biped.gait``). ``edubiped evaluate
 --pretrained`` prints them. A skill with no shipped policy is reported as not shipped, never passed.
@@ -135,7 +135,7 @@ def load_switching():
     return SwitchingController({skill: load(skill) for skill in ("stand", "walk")})
 
 
-#: Issue 14's acceptance, in one place: what each check runs and what it must meet.
+#: The acceptance, in one place: what each check runs and what it must meet.
 WALK_SPEED = 1.0  # m/s
 PUSH = {"force": 50.0, "duration": 0.2, "every": 4.0}  # N, s, s: the stand's pushes, random horizontal direction
 SWITCH_EVERY = (2.0, 4.0)  # s: the heuristic's wait between switches, uniform
@@ -206,7 +206,7 @@ def _summary(episodes, seeds, seconds):
 
 
 def acceptance(seeds=10, seconds=20.0, first_seed=0, policies=None, switching_seconds=None):
-    """Issue 14's acceptance figures (module docstring) of the shipped policies, or of ``policies``
+    """The acceptance figures (module docstring) of the shipped policies, or of ``policies``
     {skill: callable} instead: {check: {figure: value, ..., "checks": {name: bool}, "passed": bool}}
     for "walk", "stand", "stand_pushed" and "switching" ("shipped": False where a policy is missing).
     ``switching_seconds`` defaults to SWITCHING_SECONDS (60 s)."""

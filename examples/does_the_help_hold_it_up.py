@@ -10,13 +10,13 @@ Run it:
 
     python examples/does_the_help_hold_it_up.py                       # the shipped walk config
     python examples/does_the_help_hold_it_up.py --set curriculum.balance_stiffness=2000 \\
-        --set curriculum.balance_damping=200                          # the second design's torque
+        --set curriculum.balance_damping=200                          # a balancing torque
 
 What you should see (measured 2026-12-17 on the dev machine, 16 agents, 12 s): walk.toml's first
 lesson holds nothing up by design (no balancing torque, only the push forward: docs/curriculum.md),
 and its push, 100 N at rest, topples a biped that holds still every 1.4 s (128 falls) and one under
-the untrained policy every 1.1 s (163; half the push, session 10's: every 2.2 and 1.2 s). With the
-second design's torque (2000 N m/rad up to 1000 N m) none falls, and the push moves the untrained
+the untrained policy every 1.1 s (163; half the push, propel_damping = 60 N s/m: every 2.2 and
+1.2 s). With a balancing torque of 2000 N m/rad up to 1000 N m (the defaults) none falls, and the push moves the untrained
 policy along at about 0.3 m/s: that help holds it up, and the policy learned to lean on it
 (docs/results.md).
 --quick runs 4 agents for 2 s (the test suite's run).

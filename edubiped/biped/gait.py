@@ -17,8 +17,8 @@
                           to the drive's bound (the physics' stable PD adds -kp dt q̇⁺; close at 5 ms)
 
 A foot is *down* when the physics pressed it on the ground during the decision
-(``scene.body_contact``). Figures come from the anchors' definitions (issue 14: pelvis at 90% or more
-of standing, both feet off less than 5% of the time, 0.7-1.3 strides per second per foot).
+(``scene.body_contact``). The walk's acceptance checks three of them (``edubiped.pretrained.GAIT``: pelvis
+at 90% or more of standing, both feet off less than 5% of the time, 0.7-1.3 strides per second per foot).
 
 >>> import numpy as np
 >>> contact = np.array([[1, 0], [1, 0], [0, 1], [0, 1]] * 3, bool)      # L L R R L L R R L L R R

@@ -260,12 +260,13 @@ PAPER_WALK = {"velocity": 1.0, "upright": 1.0, "forward": 0.5, "phase_bonus": 0.
 #: shorter ones, the flight term keeps a foot down, and the deviation weighs more (measured in
 #: docs/results.md: at 3M steps 2.2 strides per second per foot instead of 6.4). ``gait_contact``
 #: is 0 without a gait clock (env.gait_period = 0); with one the walk follows it. The velocity term
-#: weighs 2: with 1 a walk that balances in 3M steps goes 0.46 m/s, with 2 0.57 (k14, k15 there).
+#: weighs 2: with 1 a walk that balances in 3M steps goes 0.46 m/s, with 2 0.57 (the same run
+#: otherwise: walk.toml's clock, network and noise schedule, curriculum off; docs/results.md).
 WALK = {**{name: weight for name, weight in PAPER_WALK.items() if name != "phase_bonus"},
         "velocity": 2.0, "deviation": 0.5, "air_time": 2.0, "flight": 1.0, "gait_contact": 1.0}
 #: The stand policy's reward (paper listing, section 5.2.2), and the sideways velocity, which E_v
 #: leaves free. Not enough alone: stands trained beside the clock walker drifted aside at 0.26 m/s
-#: without it, 0.23 with it (docs/results.md, "The shipped biped": ws-1, ws-2).
+#: without it, 0.23 with it (the shipped biped's second stage, docs/results.md).
 STAND = {"upright": 1.0, "forward": 0.5, "time_alive": 1.0, "velocity": 1.0, "lateral_velocity": 1.0,
          "effort": 0.05, "height": 1.0, "termination": 1.0}
 #: The reward compositions by name: ``[env] reward = "paper_walk"`` picks one (a table of weights
