@@ -31,6 +31,9 @@ def test_check_env(env_id):
 
 
 def test_same_seed_same_trajectory():
+    """Two runs in this process, on this machine: bit for bit alike on any CPU (another CPU may give
+    another trajectory, never two on one)."""
+
     def run(seed):
         env = BipedEnv()
         obs, _ = env.reset(seed=seed)
@@ -301,8 +304,10 @@ def test_observation_entries_mean_what_the_table_says():
 
 
 def test_the_shipped_walk_policy_walks():
-    """The policy in edubiped/policies/walk.pt keeps walking on today's physics (a regression test:
-    a change to the solver, the biped or the observation that breaks it fails here)."""
+    """The policy in edubiped/policies/walk.pt keeps walking on the present physics (a regression test:
+    a change to the solver, the biped or the observation that breaks it fails here). One 10 s episode
+    is enough where no fall is chaotic: the walk survives 20 s on 10 of 10 seeds on an Intel Xeon and
+    on an AMD EPYC, so another CPU's last bits change its trajectory, not its verdict."""
     from edubiped import pretrained
     from edubiped.rl.checkpoints import load_policy, shipped_policy_path
 

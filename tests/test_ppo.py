@@ -218,6 +218,9 @@ def test_a_linear_sigma_schedule_sets_the_noise_and_is_not_trained():
 
 
 def test_same_seed_same_numbers():
+    """Two trainings in this process, on this machine: equal on any CPU (never compared with numbers
+    recorded on another CPU)."""
+
     def run():
         trainer = PPOTrainer(PointMassVecEnv(4, seed=3), small_ppo(buffer_size=256, batch_size=64), seed=3)
         return rows_without_timing([trainer.train_one_update() for _ in range(3)])

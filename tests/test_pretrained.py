@@ -35,23 +35,39 @@ def test_a_skill_without_a_shipped_policy_is_one_line():
         pretrained.load("run")
 
 
+#: The short run's size: 8 seeds x 5 s (walk, stand), switching 8 x 30 s, and the falls each check may
+#: have. A closed-loop trajectory does not repeat bit for bit across CPUs (numba and LLVM pick vector
+#: widths and fused multiply-adds per CPU; the policy's matrix products depend on the batch), and
+#: switching is chaotic: one last-bit difference becomes another episode. So the verdicts are counts
+#: with a margin, sized from the fall rate measured (docs/results.md, "Figures across CPUs"): on an AMD
+#: EPYC the shipped biped fell under switching 4 times in 4,980 agent-seconds (83 episodes of 20-60 s),
+#: on an Intel Xeon once in 10 x 60 s; at one fall per 1,200 s, more than 2 falls in 8 x 30 s has a
+#: chance under 1e-3, while a broken walk or stand falls in nearly every episode.
+SHORT = {"episodes": 8, "seconds": 5.0, "switching_seconds": 30.0}
+
+
 def test_the_short_acceptance_run():
-    """3 seeds x 5 s (switching 60 s): the shipped walk stays up and moves on, the stand stays up, the
-    switching biped stays up (the full run, 10 seeds x 20 s: docs/results.md). 5 s: at one stride a
-    second, 3 s hold only one stride of the foot that starts second."""
-    result = CliRunner().invoke(main, ["evaluate", "--pretrained", "--episodes", "3", "--seconds", "5", "--json"])
+    """The acceptance of `edubiped evaluate --pretrained`, shortened (the full run, 10 seeds x 20 s and
+    60 s of switching, is the command itself, not a test: docs/results.md). 5 s: at one stride a second,
+    3 s hold only one stride of the foot that starts second."""
+    result = CliRunner().invoke(main, ["evaluate", "--pretrained", "--episodes", str(SHORT["episodes"]),
+                                       "--seconds", str(SHORT["seconds"]),
+                                       "--switching-seconds", str(SHORT["switching_seconds"]), "--json"])
     assert result.exit_code == 0, result.output
     report = json.loads(result.output)
-    walk = report["walk"]
-    assert walk["shipped"] and walk["survived"] == 3 and walk["mean_forward_speed"] > 0.5
-    assert walk["checks"]["survive 3 of 3"] and 0.9 < walk["gait"]["pelvis_height_ratio"] < 1.05
-    # the gait: walking, not hopping, at about one stride a second (5 s: 0.7% both feet up, 1.00 strides/s)
-    assert walk["checks"]["both feet up under 5% of the time"] and walk["checks"]["0.7-1.3 strides per second per foot"]
+    n = SHORT["episodes"]
+    walk = report["walk"]  # 5 s of a walk that survives 20 s on every seed: no fall is chaotic there
+    assert walk["shipped"] and walk["survived"] == n and walk["mean_forward_speed"] > 0.5
+    assert 0.9 < walk["gait"]["pelvis_height_ratio"] < 1.05
+    # the gait: walking, not hopping, at about one stride a second (5 s: under 1% both feet up, 1.00 strides/s)
     assert set(walk["checks"]) >= {"pelvis at 90% of standing or more", "both feet up under 5% of the time",
                                    "0.7-1.3 strides per second per foot"}
-    assert report["stand"]["survived"] == 3 and report["stand"]["mean_abs_velocity"] < 0.5  # 5 s: still settling
-    assert report["stand_pushed"]["survived"] >= 2
-    assert report["switching"]["passed"] and report["switching"]["switches"] >= 3 * 60 / 4
+    assert walk["checks"]["both feet up under 5% of the time"] and walk["checks"]["0.7-1.3 strides per second per foot"]
+    assert report["stand"]["survived"] == n and report["stand"]["mean_abs_velocity"] < 0.5  # 5 s: still settling
+    assert report["stand_pushed"]["survived"] >= n - 2  # one 50 N push each, at 4 s
+    switching = report["switching"]
+    assert switching["seconds"] == SHORT["switching_seconds"]
+    assert switching["survived"] >= n - 2 and switching["switches"] >= n * SHORT["switching_seconds"] / 4
 
 
 def test_the_switching_controller_stands_where_the_target_is_zero_and_walks_elsewhere():

@@ -72,7 +72,8 @@ def interrupting_slice(task, run_dir):
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
-    """The 2 x 2 grid trained once, uninterrupted, one trial after another: the numbers to match."""
+    """The 2 x 2 grid trained once, uninterrupted, one trial after another: the numbers to match.
+    Made on this machine in this run, so "the same numbers" holds on any CPU."""
     root = tmp_path_factory.mktemp("reference")
     ray_before = "ray" in sys.modules
     rows, lines = sweep(root)

@@ -119,8 +119,8 @@ def register(main, bench):
     @main.command()
     @click.argument("run", required=False)
     @click.option("--pretrained", is_flag=True,
-                  help="The shipped policies against issue 14's acceptance figures (one episode per seed; "
-                       "--episodes seeds, --seconds each, default 20), instead of a RUN.")
+                  help="The shipped policies against the acceptance figures of edubiped.pretrained (one "
+                       "episode per seed; --episodes seeds, --seconds each, default 20), instead of a RUN.")
     @click.option("--episodes", default=10, show_default=True, type=click.IntRange(min=1))
     @click.option("--seed", default=1, show_default=True, type=int, help="Env seed for evaluation.")
     @click.option("--checkpoint", default="latest", show_default=True, help="latest, best or a .pt path.")
@@ -133,20 +133,25 @@ def register(main, bench):
                        "a multi-skill run is always evaluated so.")
     @click.option("--seconds", default=None, type=click.FloatRange(min=0.1),
                   help="Simulated seconds per episode: with --switching (default 60) or --pretrained (default 20).")
+    @click.option("--switching-seconds", default=None, type=click.FloatRange(min=0.1),
+                  help="With --pretrained: simulated seconds of each episode of the switching check "
+                       "(default 60).")
     @click.option("--policy", "candidates", multiple=True, metavar="SKILL=RUN",
                   help="With --pretrained: check this run's policy for SKILL (walk or stand) instead of the "
                        "shipped one; RUN a single-skill run, a .pt, or a multi-skill run holding SKILL.")
     def evaluate(run, pretrained, episodes, seed, checkpoint, num_agents, stochastic, results_dir, as_json,
-                 switching, seconds, candidates):
+                 switching, seconds, switching_seconds, candidates):
         """Evaluate a trained run: forward speed, distance, falls, episode length, reward terms, gait."""
         from edubiped.progress import Progress, format_seconds
         from edubiped.rl.training import evaluate_run
 
         if candidates and not pretrained:
             raise click.UsageError("--policy SKILL=RUN goes with --pretrained")
+        if switching_seconds is not None and not pretrained:
+            raise click.UsageError("--switching-seconds goes with --pretrained (a multi-skill RUN takes --seconds)")
         if pretrained:
             _evaluate_pretrained(episodes, 20.0 if seconds is None else seconds, as_json, candidates, checkpoint,
-                                 results_dir)
+                                 results_dir, switching_seconds)
             return
         if run is None:
             raise click.UsageError("give a RUN (a run folder or id) or --pretrained")
@@ -190,7 +195,8 @@ def register(main, bench):
             else:
                 click.echo(f"{key:<26} {_format_value(value)}")
 
-    def _evaluate_pretrained(seeds, seconds, as_json, candidates=(), checkpoint="latest", results_dir="results"):
+    def _evaluate_pretrained(seeds, seconds, as_json, candidates=(), checkpoint="latest", results_dir="results",
+                             switching_seconds=None):
         from edubiped.pretrained import acceptance, available, load, load_candidate
 
         with one_line_errors():
@@ -198,7 +204,7 @@ def register(main, bench):
             for text in candidates:
                 skill, _, source = text.partition("=")
                 policies[skill] = load_candidate(skill, source, checkpoint, results_dir)
-            report = acceptance(seeds=seeds, seconds=seconds, policies=policies)
+            report = acceptance(seeds=seeds, seconds=seconds, policies=policies, switching_seconds=switching_seconds)
         if as_json:
             click.echo(json.dumps(report))
             return
