@@ -52,6 +52,13 @@ class CurriculumMonitor:
         self.rows.append(row)
         self.write()
 
+    def start(self, skill):
+        """A new run's first row: lesson 0 at env step 0, with its gains (rule "start"), so that the
+        file exists, with its header, from the start of training (nothing if it has rows already)."""
+        if not self.rows:
+            self.record(0, skill, {"agent": -1, "lesson": 0, "scale": self.curriculum.scale(0, 0), "time": 0.0,
+                                   "distance": 0.0, "progress": 0.0, "return": 0.0, "rule": "start"})
+
     def write(self):
         text = io.StringIO()
         writer = csv.DictWriter(text, fieldnames=COLUMNS, lineterminator="\n")

@@ -22,6 +22,7 @@ import math
 import numpy as np
 
 from edubiped.rl.checkpoints import load_policy, shipped_policy_path
+from edubiped.rl.evaluation import run_episodes, unassisted_env
 
 #: The skills a shipped policy may exist for, in the order ``acceptance`` checks them.
 SKILLS = ("walk", "stand")
@@ -145,57 +146,16 @@ GAIT = {"pelvis_height_ratio": 0.9, "flight_fraction": 0.05, "strides_per_second
 
 def _episodes(skill, policy, seeds, seconds, first_seed=0, gait=False, push=None, switch_every=None,
               clock_period=0.0):
-    """``seeds`` deterministic episodes at once (agent i seeded with first_seed + i, as
-    ``BipedVecEnv.reset`` does) of at most ``seconds``: per episode (fell, time alive s, forward
-    speed m/s, mean |horizontal velocity| m/s, |y| at the end m, switches), and the gait figures if
-    asked. ``push``: {force N, duration s, every s}, a push on the pelvis in a random horizontal
-    direction at every multiple of ``every``. ``switch_every`` (low, high) s: stand and walk switch
-    (``skill`` first) after waits drawn uniformly from it, the target 0 or WALK_SPEED with them.
-    ``clock_period``: the env's gait_period (the policy's, ``gait_period``)."""
-    from edubiped.biped.gait import GaitRecorder
-    from edubiped.envs import BipedVecEnv
-    from edubiped.envs.config import resolve_config
-
-    defaults = resolve_config(skill)
-    dt = defaults["physics_dt"] * defaults["decision_period"]
-    steps = round(seconds / dt)
+    """``seeds`` deterministic episodes of at most ``seconds``, unassisted, by
+    ``edubiped.rl.evaluation.run_episodes``: ``skill`` first, switching with the other of stand and
+    walk under ``switch_every``, in an env with the gait clock ``clock_period`` (the policy's)."""
     skills = (skill,) if switch_every is None else (skill,) + tuple(s for s in ("walk", "stand") if s != skill)
-    env = BipedVecEnv(seeds, skill=skill, skills=skills, config={"episode_steps": steps, "gait_period": clock_period})
-    obs, info = env.reset(seed=first_seed)
-    start = info["pelvis_position"].copy()
-    recorder = GaitRecorder(env) if gait else None
-    rng = np.random.default_rng(10_000 + first_seed)  # pushes' directions and switches' waits
-    next_switch = rng.uniform(*switch_every, seeds) if switch_every is not None else None
-    running, fell, switches = np.ones(seeds, bool), np.zeros(seeds, bool), np.zeros(seeds, np.int64)
-    time_alive, end, speed_sum = np.zeros(seeds), start.copy(), np.zeros(seeds)
-    for step in range(steps):
-        now = step * dt
-        if push is not None and step > 0 and step % round(push["every"] / dt) == 0:
-            for k in np.flatnonzero(running):
-                angle = rng.uniform(0.0, 2.0 * np.pi)
-                env.push(k, (push["force"] * np.cos(angle), push["force"] * np.sin(angle), 0.0), push["duration"])
-        if next_switch is not None:
-            for k in np.flatnonzero(running & (now >= next_switch)):
-                other = "stand" if env.active_skills()[k] == "walk" else "walk"
-                env.set_skill([k], other, target_velocity=WALK_SPEED if other == "walk" else 0.0)
-                next_switch[k] += rng.uniform(*switch_every)
-                switches[k] += 1
-            obs = env.observation()
-        obs, _, terminated, truncated, info = env.step(policy(obs))
-        speed_sum[running] += np.hypot(*info["pelvis_velocity"][running, :2].T)
-        done = running & (terminated | truncated)  # info is the ending step's (the env resets after it)
-        if recorder is not None:
-            recorder.record(env, info, done)
-        time_alive[done], fell[done], end[done] = info["time"][done], info["fell"][done], info["pelvis_position"][done]
-        running &= ~done
-        if not running.any():
-            break
-    decisions = np.maximum(np.round(time_alive / env.control_dt), 1)
-    result = {"fell": fell, "time_alive": time_alive,
-              "forward_speed": (end[:, 0] - start[:, 0]) / np.maximum(time_alive, 1e-9),
-              "mean_abs_velocity": speed_sum / decisions, "drift": np.abs(end[:, 1] - start[:, 1]),
-              "switches": switches}
-    return result, (recorder.figures() if recorder is not None else None)
+    env = unassisted_env(skill, seeds, seconds, config={"gait_period": clock_period}, skills=skills)
+    try:
+        return run_episodes(env, policy, first_seed, gait=gait, push=push, switch_every=switch_every,
+                            walk_speed=WALK_SPEED)
+    finally:
+        env.close()
 
 
 def _summary(episodes, seeds, seconds):

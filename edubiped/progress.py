@@ -156,3 +156,13 @@ class Progress:
     def _print(line, stream):
         stream.write(line + "\n")
         stream.flush()
+
+
+def finish(lines, progress=None, echo=print):
+    """End long work with its summary ``lines``: through ``progress`` (its bar closed first) where
+    there is one, else one ``echo`` a line."""
+    if progress is not None:
+        progress.close(lines)
+    else:
+        for line in lines:
+            echo(line)

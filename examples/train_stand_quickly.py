@@ -37,7 +37,8 @@ import sys
 from edubiped.config import ConfigError, load_config
 from edubiped.envs.config import resolve_config
 from edubiped.rl.runlock import RunLock, RunLocked
-from edubiped.rl.training import RunError, evaluate_run, prepare_run_dir, run_dir_path, train_run
+from edubiped.rl.runs import RunError, prepare_run_dir, run_dir_path
+from edubiped.rl.training import evaluate_run, train_run
 
 #: The small budget, as --set overrides of configs/stand.toml.
 SMALL = ["env.num_agents=8", "ppo.buffer_size=4096", "ppo.batch_size=512", "ppo.num_layers=2",

@@ -55,7 +55,8 @@ from edubiped.grading.check import GradeFailure, load_student
 from edubiped.grading.exercises import BY_ID, EXERCISES
 from edubiped.rl import ppo, training
 from edubiped.rl.runlock import RunLock, RunLocked
-from edubiped.rl.training import RunError, evaluate_run, prepare_run_dir, run_dir_path, train_run
+from edubiped.rl.runs import RunError, prepare_run_dir, run_dir_path
+from edubiped.rl.training import evaluate_run, train_run
 
 #: --quick: the toy env (a point mass reaching a target), 2 updates of 512 steps, a 2 x 32 network.
 QUICK = ["run.env=toy", "env.skill=reach", "env.num_agents=4", "ppo.buffer_size=512", "ppo.batch_size=128",

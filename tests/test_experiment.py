@@ -6,7 +6,7 @@ import pytest
 from click.testing import CliRunner
 
 from edubiped.cli import main
-from edubiped.rl.experiment import run_experiment
+from edubiped.experiments.experiment import run_experiment
 
 TINY = ["ppo.buffer_size=512", "ppo.batch_size=256", "ppo.num_layers=1", "ppo.hidden_units=16",
         "run.torch_threads=1", "env.num_agents=4"]
@@ -47,7 +47,7 @@ def test_a_resumed_run_keeps_its_own_config(tmp_path):
                    eval_seconds=0.3, echo=lines.append, extra_overrides=[*TINY, "curriculum.milestone_time=7.25"])
     notes = [line for line in lines if line.startswith("note:")]
     assert len(notes) == 2 and all("curriculum.milestone_time" in note for note in notes)  # once per run (2 arms)
-    from edubiped.rl.training import load_run_config
+    from edubiped.rl.runs import load_run_config
 
     own = load_run_config(tmp_path / "curriculum" / "curriculum" / "seed_0")
     assert own["curriculum"]["milestone_time"] != 7.25 and own["ppo"]["max_steps"] == 512
@@ -88,7 +88,7 @@ def test_the_multiskill_experiment_side_by_side_every_arm_started_from_a_walker(
     import torch
 
     from edubiped.config import load_config
-    from edubiped.rl.multiskill_experiment import ARMS
+    from edubiped.experiments.multiskill_experiment import ARMS
     from edubiped.rl.training import train_run
 
     walker = tmp_path / "walker"  # another seed than the arms': its weights are not theirs by chance
@@ -117,7 +117,7 @@ def test_the_multiskill_experiment_side_by_side_every_arm_started_from_a_walker(
 
 def test_initialize_from_names_a_policy_of_the_arms(tmp_path):
     from edubiped.config import ConfigError, load_config
-    from edubiped.rl.experiment import EXPERIMENTS, initial_checkpoints
+    from edubiped.experiments.experiment import EXPERIMENTS, initial_checkpoints
 
     configs = {arm: load_config("multiskill", [*MULTISKILL_TINY, *overrides])
                for arm, overrides in {"two": [], "shared": ['multiskill.policy="shared"']}.items()}
@@ -138,9 +138,9 @@ def test_initialize_from_names_a_policy_of_the_arms(tmp_path):
 def test_eval_rows_keep_their_counts_exact_when_rewritten(tmp_path):
     """Every slice rewrites eval.csv from the rows read back (as floats): a count of 7 digits stays
     the integer it was, not 1.01581e+06."""
-    from edubiped.rl.experiment import _read_rows, _write_rows
+    from edubiped.experiments.experiment import read_rows, write_rows
 
     path = tmp_path / "eval.csv"
-    _write_rows(path, [{"env_steps": 1015808, "mean_forward_speed": 0.7391234567}], ("env_steps", "mean_forward_speed"))
-    _write_rows(path, _read_rows(path), ("env_steps", "mean_forward_speed"))
+    write_rows(path, [{"env_steps": 1015808, "mean_forward_speed": 0.7391234567}], ("env_steps", "mean_forward_speed"))
+    write_rows(path, read_rows(path), ("env_steps", "mean_forward_speed"))
     assert path.read_text().splitlines()[1] == "1015808,0.739123"

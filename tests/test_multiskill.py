@@ -13,6 +13,8 @@ from edubiped.envs.controller import ControllerAgent, HeuristicInput, PlayerInpu
 from edubiped.envs.skills import SKILL_TABLE, Skill, add_skill
 from edubiped.rl import multiskill
 from edubiped.rl.multiskill import MultiSkillTrainer, check_multiskill, skills_at
+from edubiped.rl.metrics import MetricsLog
+from edubiped.rl.training import train_run
 
 TARGET = OBSERVATION_SLICES["target_velocity"]
 TINY = ["env.num_agents=4", "ppo.buffer_size=128", "ppo.batch_size=64", "ppo.num_layers=1", "ppo.hidden_units=16",
@@ -256,17 +258,17 @@ def test_each_setup_schedules_the_skills_it_should():
 
 def test_a_checkpoint_holds_every_policy_and_resumes_exactly(tmp_path):
     config = tiny_config("ppo.max_steps=768", "curriculum.enabled=true", "multiskill.switch_probability=0.05")
-    straight = multiskill.train_multiskill_run(config, tmp_path / "straight", echo=lambda line: None)
-    multiskill.train_multiskill_run(config, tmp_path / "resumed", echo=lambda line: None, stop_after_updates=2)
+    straight = train_run(config, tmp_path / "straight", echo=lambda line: None)
+    train_run(config, tmp_path / "resumed", echo=lambda line: None, stop_after_updates=2)
     data = multiskill.load_checkpoint(tmp_path / "resumed" / "checkpoints" / "latest.pt")
     assert set(data["policies"]) == {"stand", "walk"} and data["updates"] == 2
-    resumed = multiskill.train_multiskill_run(config, tmp_path / "resumed", resume=True, echo=lambda line: None)
+    resumed = train_run(config, tmp_path / "resumed", resume=True, echo=lambda line: None)
     assert resumed.env_steps == straight.env_steps == 768
     for a, b in zip(straight.policies, resumed.policies):
         for (name, x), (_, y) in zip(a.model.state_dict().items(), b.model.state_dict().items()):
             assert torch.equal(x, y), (a.name, name)
         assert torch.equal(a.normalizer.mean, b.normalizer.mean)
-    rows = [multiskill.MetricsLog(tmp_path / run / "metrics.csv").load().rows for run in ("straight", "resumed")]
+    rows = [MetricsLog(tmp_path / run / "metrics.csv").load().rows for run in ("straight", "resumed")]
     drop = ("rollout_seconds", "update_seconds", "steps_per_second", "wall_seconds")
     def same(row):  # NaN (no episode ended in an update) compares equal to NaN here
         return {k: "nan" if isinstance(v, float) and v != v else v for k, v in row.items() if k not in drop}
@@ -286,14 +288,14 @@ def test_policies_start_from_a_single_skill_run_or_another_multi_skill_run(tmp_p
     walk_weights = torch.load(tmp_path / "walk-run" / "checkpoints" / "latest.pt", weights_only=True)["model"]
     config = tiny_config("ppo.max_steps=256")
     lines = []
-    trainer = multiskill.train_multiskill_run(config, tmp_path / "start", initialize_from=[f"walk={tmp_path / 'walk-run'}"],
+    trainer = train_run(config, tmp_path / "start", initialize_from=[f"walk={tmp_path / 'walk-run'}"],
                                               echo=lines.append, stop_after_updates=0)
     walk, stand = (trainer.policies[trainer.names.index(name)] for name in ("walk", "stand"))
     assert all(torch.equal(walk.model.state_dict()[k], v) for k, v in walk_weights.items())
     assert not torch.equal(stand.model.state_dict()["actor_mean.0.weight"], walk_weights["actor_mean.0.weight"])
     assert any("initialised the walk policy" in line for line in lines)
-    multiskill.train_multiskill_run(config, tmp_path / "both", echo=lambda line: None)  # a finished multi-skill run
-    again = multiskill.train_multiskill_run(config, tmp_path / "again", echo=lambda line: None, stop_after_updates=0,
+    train_run(config, tmp_path / "both", echo=lambda line: None)  # a finished multi-skill run
+    again = train_run(config, tmp_path / "again", echo=lambda line: None, stop_after_updates=0,
                                             initialize_from=[f"stand={tmp_path / 'both'}"])
     saved = multiskill.load_checkpoint(tmp_path / "both" / "checkpoints" / "latest.pt")["policies"]["stand"]["model"]
     stand_again = again.policies[again.names.index("stand")].model.state_dict()
@@ -309,7 +311,7 @@ def test_a_skills_policy_is_exported_from_a_multi_skill_run_and_acts_the_same(tm
     from edubiped.rl.checkpoints import CheckpointError, load_policy
     from edubiped.rl.multiskill import export_skill_policy
 
-    multiskill.train_multiskill_run(tiny_config("ppo.max_steps=256"), tmp_path / "both", echo=lambda line: None)
+    train_run(tiny_config("ppo.max_steps=256"), tmp_path / "both", echo=lambda line: None)
     assert (tmp_path / "both" / "plots" / "skills.png").stat().st_size > 0  # the curves, per skill and policy
     export_skill_policy(tmp_path / "both", tmp_path / "stand.pt", "stand", checkpoint="latest")
     exported, in_run = load_policy(tmp_path / "stand.pt"), multiskill.load_skill_policies(tmp_path / "both")["stand"]
@@ -408,7 +410,7 @@ def test_a_policy_without_a_clock_starts_a_clocked_run_acting_as_before(tmp_path
 
     clockless = load_config("stand", [t for t in TINY if not t.startswith("multiskill")] + ["ppo.max_steps=128"])
     train_run(clockless, tmp_path / "stand-run", echo=lambda line: None, make_plots_at_end=False)
-    trainer = multiskill.train_multiskill_run(tiny_config("env.gait_period=1.0"), tmp_path / "clocked",
+    trainer = train_run(tiny_config("env.gait_period=1.0"), tmp_path / "clocked",
                                               initialize_from=[f"stand={tmp_path / 'stand-run'}"],
                                               echo=lambda line: None, stop_after_updates=0)
     stand = trainer.policies[trainer.names.index("stand")]
@@ -428,7 +430,7 @@ def test_a_policy_without_a_clock_starts_a_clocked_run_acting_as_before(tmp_path
         check_compatible({"obs_dim": 120, "act_dim": 14, "config": {"env": {"gait_period": 1.0}}}, 118, 14, path="x")
     with pytest.raises(CheckpointError, match=r"holds a network of 1 layers of 16, this one has 2 of 8: set "
                                               r"multiskill.policy_ppo.stand = \{num_layers = 1, hidden_units = 16\}"):
-        multiskill.train_multiskill_run(tiny_config("env.gait_period=1.0", "multiskill.policy_ppo={stand={num_layers=2, "
+        train_run(tiny_config("env.gait_period=1.0", "multiskill.policy_ppo={stand={num_layers=2, "
                                                     "hidden_units=8}}"), tmp_path / "other-shape",
                                         initialize_from=[f"stand={tmp_path / 'stand-run'}"], echo=lambda line: None,
                                         stop_after_updates=0)

@@ -7,6 +7,7 @@ import pytest
 from click.testing import CliRunner
 
 from edubiped.cli import main
+from edubiped.rl.training import train_run
 from edubiped.render.player import (
     DEFAULT_SCHEDULE_SECONDS, DEFAULT_SPEED_SCHEDULE, PlayerControls, SpeedSchedule, apply_commands,
 )
@@ -27,10 +28,9 @@ def gl():
 def tiny_run(tmp_path_factory):
     """A multi-skill run (stand and walk) of one PPO update: 256 env steps."""
     from edubiped.config import load_config
-    from edubiped.rl import multiskill
 
     run = tmp_path_factory.mktemp("runs") / "tiny-multiskill"
-    multiskill.train_multiskill_run(load_config("multiskill", TINY), run, echo=lambda line: None,
+    train_run(load_config("multiskill", TINY), run, echo=lambda line: None,
                                     stop_after_updates=1, make_plots_at_end=False)
     return run
 
@@ -77,7 +77,7 @@ def test_speed_and_speeds_together_are_refused():
 # ----- the speed axis picks the skill ---------------------------------------------------------------
 def test_the_speed_keys_stop_and_start_the_multiskill_biped():
     from edubiped.envs import BipedVecEnv
-    from edubiped.render.skill_env import PlayerSkillEnv
+    from edubiped.envs.player_env import PlayerSkillEnv
 
     env = PlayerSkillEnv(BipedVecEnv(1, skill="walk", skills=("stand", "walk"), autoreset=False))
     env.reset(seed=0)
@@ -117,7 +117,7 @@ def captured_play(monkeypatch):
 
 
 def test_with_stand_and_walk_shipped_play_is_the_multiskill_biped_with_the_default_schedule(monkeypatch):
-    from edubiped.render.skill_env import PlayerSkillEnv
+    from edubiped.envs.player_env import PlayerSkillEnv
 
     monkeypatch.setattr("edubiped.rl.checkpoints.shipped_policy_path", shipped({"stand", "walk"}))
     calls = captured_play(monkeypatch)

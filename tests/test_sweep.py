@@ -17,7 +17,7 @@ from click.testing import CliRunner
 from edubiped.cli import main
 from edubiped.config import ConfigError
 from edubiped.rl.metrics import read_metrics
-from edubiped.rl.sweep import expand, parse_grid, run_sweep
+from edubiped.experiments.sweep import expand, parse_grid, run_sweep
 
 TOY = ["run.env=toy", "ppo.buffer_size=512", "ppo.batch_size=256", "ppo.num_layers=1", "ppo.hidden_units=16",
        "run.torch_threads=1", "env.num_agents=4"]

@@ -14,13 +14,13 @@ from edubiped import biped
 from edubiped.cli import main
 from edubiped.config import ConfigError, defaults, load_config
 from edubiped.envs import BipedVecEnv
-from edubiped.envs.observations import (OBSERVATION_SIZE, OBSERVATION_SLICES, POSE_SIZE, _observation_workspace,
-                                        _observe_agent)
+from edubiped.envs.observations import (OBSERVATION_SIZE, OBSERVATION_SLICES, POSE_SIZE, observation_workspace,
+                                        observe_agent)
 from edubiped.envs.toy import PointMassVecEnv
 from edubiped.rl.metrics import read_metrics
 from edubiped.rl.ppo import ActorCritic, PPOTrainer, RunningObsNormalizer, ppo_update, symmetry_loss
 from edubiped.rl.symmetry import (SymmetryMaps, action_mirror, joint_mirror, mirror, mirror_name, mirror_state,
-                                  normalised_joint_signs, observation_mirror)
+                                  normalised_joint_signs, observation_mirror, symmetry_maps)
 
 torch.set_num_threads(1)
 MODEL = biped.build()
@@ -40,9 +40,9 @@ def random_state(rng):
 
 def observe(env, q, v, body_contact, history, steps, target):
     """The env's observation of one agent in state (q, v) with this episode bookkeeping: the
-    observation code the env's kernels run (edubiped.envs.observations._observe_agent)."""
+    observation code the env's kernels run (edubiped.envs.observations.observe_agent)."""
     out, pose = np.zeros(OBSERVATION_SIZE, np.float32), np.zeros(POSE_SIZE)
-    _observe_agent(TREE, _observation_workspace(TREE, len(biped.BODY_NAMES)), q, v, body_contact, env._rules,
+    observe_agent(TREE, observation_workspace(TREE, len(biped.BODY_NAMES)), q, v, body_contact, env._rules,
                    history, steps, steps, target, out, pose)
     return out
 
@@ -263,9 +263,12 @@ def test_weight_zero_gives_the_numbers_of_a_run_without_the_key():
 
 
 def test_the_toy_env_has_no_mirror_image():
+    env = PointMassVecEnv(2, seed=0)
     with pytest.raises(ConfigError, match="needs the biped") as info:
-        PPOTrainer(PointMassVecEnv(2, seed=0), small_ppo(symmetry_weight=4.0), seed=0)
+        symmetry_maps(env.single_observation_space.shape[0], env.single_action_space.shape[0])
     assert "\n" not in str(info.value)
+    with pytest.raises(ValueError, match=r"needs the env's mirror maps: PPOTrainer\(\.\.\., mirror=\.\.\.\)"):
+        PPOTrainer(env, small_ppo(symmetry_weight=4.0), seed=0)  # PPO knows no biped: the maps are handed in
 
 
 def test_a_tiny_biped_training_logs_the_symmetry_loss(tmp_path):

@@ -3,8 +3,8 @@ import numba
 import numpy as np
 import torch
 
-from edubiped.rl.ppo import PPOTrainer
-from edubiped.rl.training import apply_threads, make_env, trainer_ppo
+from edubiped.rl.runs import apply_threads
+from edubiped.rl.training import make_env, make_trainer
 
 def bench_training(config, steps=40960, echo=print):
     """Train for ``steps`` env steps (no files) and time rollouts and updates separately.
@@ -13,8 +13,7 @@ def bench_training(config, steps=40960, echo=print):
     """
     rollout_threads = apply_threads(config)
     env = make_env(config, seed=config["run"]["seed"])
-    trainer = PPOTrainer(env, trainer_ppo(config), seed=config["run"]["seed"], device=config["run"]["device"],
-                         rollout_threads=rollout_threads)
+    trainer = make_trainer(config, env, rollout_threads)
     for _ in range(3):  # warm-up: JIT compilation and first-touch allocations
         obs, *_ = env.step(np.zeros((env.num_envs, trainer.act_dim), dtype=np.float32))
     trainer.state.obs = np.asarray(obs, dtype=np.float32)

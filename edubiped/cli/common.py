@@ -12,7 +12,7 @@ def one_line_errors():
     from edubiped.files import WriteError
     from edubiped.rl.checkpoints import CheckpointError
     from edubiped.rl.runlock import RunLocked
-    from edubiped.rl.training import RunError
+    from edubiped.rl.runs import RunError
 
     try:
         yield

@@ -1,4 +1,4 @@
-"""`edubiped experiment NAME`: the measured experiments (the work is in ``edubiped.rl.experiment``)."""
+"""`edubiped experiment NAME`: the measured experiments (the work is in ``edubiped.experiments.experiment``)."""
 import click
 
 from edubiped.cli.common import one_line_errors
@@ -39,8 +39,8 @@ def register(main, bench):
         """
         from edubiped.cluster.runners import ClusterError
         from edubiped.progress import Progress
-        from edubiped.rl.experiment import run_experiment
-        from edubiped.rl.training import EXIT_CODES
+        from edubiped.experiments.experiment import run_experiment
+        from edubiped.rl.runs import EXIT_CODES
 
         with one_line_errors():
             try:

@@ -109,10 +109,10 @@ def _episode_steps_for(env_table, seconds):
 
 def _multiskill_env_factory(policies, start_skill, assist=False, seconds=None):
     """make_env(render_mode) for the biped with every skill of ``policies`` driven by the player's
-    speed axis (``edubiped.render.skill_env.PlayerSkillEnv``): a multi-skill run's env (its skills,
+    speed axis (``edubiped.envs.player_env.PlayerSkillEnv``): a multi-skill run's env (its skills,
     [env] table, curricula with ``assist`` and timed switches), or for the shipped policies the
     walk policy's [env] table with skills stand and walk."""
-    from edubiped.render.skill_env import PlayerSkillEnv
+    from edubiped.envs.player_env import PlayerSkillEnv
     from edubiped.rl import multiskill
 
     # the env of the policy with a gait clock, if one has: one without reads the observation

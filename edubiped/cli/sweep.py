@@ -1,4 +1,4 @@
-"""`edubiped sweep CONFIG --grid KEY=V1,V2`: every combination x seed a training run (``edubiped.rl.sweep``),
+"""`edubiped sweep CONFIG --grid KEY=V1,V2`: every combination x seed a training run (``edubiped.experiments.sweep``),
 and the options that say where trials run, shared with `edubiped experiment` (``where_options``)."""
 import click
 
@@ -51,8 +51,8 @@ def register(main, bench):
         """
         from edubiped.cluster.runners import ClusterError
         from edubiped.progress import Progress
-        from edubiped.rl.sweep import run_sweep
-        from edubiped.rl.training import EXIT_CODES
+        from edubiped.experiments.sweep import run_sweep
+        from edubiped.rl.runs import EXIT_CODES
 
         with one_line_errors():
             try:

@@ -74,7 +74,8 @@ def register(main, bench):
         """
         from edubiped.progress import Progress
         from edubiped.rl.runlock import RunLock
-        from edubiped.rl.training import EXIT_CODES, load_run_config, prepare_run_dir, run_dir_path, train_run
+        from edubiped.rl.runs import EXIT_CODES, load_run_config, prepare_run_dir, run_dir_path
+        from edubiped.rl.training import train_run
 
         if sum([resume, force, bool(initialize_from)]) > 1:
             raise click.UsageError("use only one of --resume, --force and --initialize-from")
@@ -104,13 +105,7 @@ def register(main, bench):
                         click.echo(f"note: resuming uses {run_dir / 'config.toml'}; ignored {', '.join(ignored)}")
                 # a bar on a terminal, each update's line with the ETA otherwise (edubiped/progress.py)
                 with Progress(unit="steps", desc=run_id) as progress:
-                    from edubiped.rl.multiskill import is_multiskill, train_multiskill_run
-
-                    if is_multiskill(config):  # several policies: POLICY=RUN each
-                        run, start_from = train_multiskill_run, initialize_from
-                    else:
-                        run, start_from = train_run, (initialize_from[0] if initialize_from else None)
-                    trainer = run(config, run_dir, resume=resume, initialize_from=start_from,
+                    trainer = train_run(config, run_dir, resume=resume, initialize_from=list(initialize_from),
                                         echo=progress.write, progress=progress)
         if trainer.interrupted:
             raise SystemExit(EXIT_CODES[trainer.interrupted])
@@ -163,7 +158,7 @@ def register(main, bench):
         with one_line_errors(), Progress(unit="episodes", desc="evaluate", unit_scale=False,
                                          plain_every=None if as_json else 30.0) as progress:
             from edubiped.rl.multiskill import evaluate_switching, is_multiskill
-            from edubiped.rl.training import load_run_config
+            from edubiped.rl.runs import load_run_config
 
             if is_multiskill(load_run_config(run_dir)):
                 result = evaluate_switching(run_dir, episodes=episodes, seconds=seconds, seed=seed,

@@ -15,6 +15,6 @@ Ctrl-C costs at most the slice under way.
 - ``schedule``: ``run_trials``, which keeps the runner busy, retries a failed slice up to a set
   number of times, reports every failure and lets the other trials go on.
 
-``edubiped.rl.experiment`` (``edubiped experiment``) and ``edubiped.rl.sweep`` (``edubiped sweep``)
+``edubiped.experiments.experiment`` (``edubiped experiment``) and ``edubiped.experiments.sweep`` (``edubiped sweep``)
 build their trials and hand them to ``run_trials``.
 """

@@ -18,7 +18,7 @@ from typing import Callable
 
 from edubiped.cluster.runners import Failure
 from edubiped.cluster.trial import train_slice
-from edubiped.rl.training import _raise_terminated
+from edubiped.rl.runs import raise_terminated
 
 
 @dataclass
@@ -42,7 +42,7 @@ def run_trials(trials, runner, retries=2, on_landed=None, echo=print, slice_func
     running = {}  # handle -> plan
     given_up = {}
     main_thread = threading.current_thread() is threading.main_thread()  # signals reach only the main thread
-    previous = signal.signal(signal.SIGTERM, _raise_terminated) if main_thread else None
+    previous = signal.signal(signal.SIGTERM, raise_terminated) if main_thread else None
     try:
         while True:
             busy = {plan.key for plan in running.values()}

@@ -5,8 +5,7 @@ folder when the slice runs on this machine, a temporary folder on a Ray worker. 
 the run from ``checkpoints/latest.pt`` if the folder has one (else starts it from ``task.config``),
 stops at ``task.stop_at_env_steps`` and calls ``task.after`` (a function named by its module path,
 e.g. the experiment's unassisted evaluation), which may write more files into the folder. A
-multi-skill config (a ``[multiskill]`` table) trains with ``train_multiskill_run``, any other with
-``train_run``. A fresh trial may start from trained weights: ``task.initialize_from`` carries the
+multi-skill config (a ``[multiskill]`` table) and any other train with ``train_run``. A fresh trial may start from trained weights: ``task.initialize_from`` carries the
 checkpoints themselves as bytes, so that a worker needs no access to the launcher's results.
 
 A worker that shares no disk with the launcher gets the run folder as bytes (``pack(run_dir,
@@ -70,8 +69,9 @@ def train_slice(task, run_dir):
     """Train ``run_dir`` up to ``task.stop_at_env_steps`` and run ``task.after``; returns the outcome
     ``{"env_steps", "interrupted", "after", "host"}``. ``interrupted`` is the signal that stopped it
     (Ctrl-C or SIGTERM: ``latest.pt`` holds the last completed update), else None."""
-    from edubiped.rl.multiskill import is_multiskill, train_multiskill_run
-    from edubiped.rl.training import prepare_run_dir, train_run
+    from edubiped.rl.multiskill import is_multiskill
+    from edubiped.rl.runs import prepare_run_dir
+    from edubiped.rl.training import train_run
 
     run_dir = Path(run_dir)
     resume = (run_dir / "checkpoints" / "latest.pt").exists()
@@ -84,8 +84,7 @@ def train_slice(task, run_dir):
             path = Path(tmp) / f"{name or 'policy'}.pt"
             path.write_bytes(data)
             sources.append(f"{name}={path}" if multiskill else str(path))
-        train = train_multiskill_run if multiskill else train_run
-        trainer = train(task.config, run_dir, resume=resume, echo=_quiet, make_plots_at_end=False,
+        trainer = train_run(task.config, run_dir, resume=resume, echo=_quiet, make_plots_at_end=False,
                         stop_at_env_steps=task.stop_at_env_steps,
                         initialize_from=sources if multiskill else (sources[0] if sources else None))
     outcome = {"env_steps": int(trainer.env_steps), "interrupted": trainer.interrupted, "after": None,

@@ -12,7 +12,7 @@ from numba import njit, prange
 
 import physics
 from edubiped.envs import rewards
-from edubiped.envs.observations import AT, POSE, _observation_workspace, _observe_agent
+from edubiped.envs.observations import AT, POSE, observation_workspace, observe_agent
 from physics.compile import no_refcount_jit
 from physics.model import Tree
 
@@ -75,7 +75,7 @@ def restart_kernel(tree_fields, agents, start_noise, q, v, body_contact, rules_f
     at the middle of the action ranges, no push, the start position all through ``history``, no
     step, return or touchdown yet; then observe them (``obs``, ``pose``)."""
     tree, rules = Tree(*tree_fields), DecisionRules(*rules_fields)
-    workspace = _observation_workspace(tree, rules.bodies.shape[0])
+    workspace = observation_workspace(tree, rules.bodies.shape[0])
     low, high = rules.action_low, rules.action_high
     for k in agents:
         for u in range(rules.joint_dofs.shape[0]):
@@ -92,7 +92,7 @@ def restart_kernel(tree_fields, agents, start_noise, q, v, body_contact, rules_f
         last_touchdown[k] = -1
         feet_before[k] = False
         foot_air_time[k] = 0.0
-        _observe_agent(tree, workspace, q[k], v[k], body_contact[k], rules, history[k], steps[k], 0, target[k],
+        observe_agent(tree, workspace, q[k], v[k], body_contact[k], rules, history[k], steps[k], 0, target[k],
                        obs[k], pose[k])
 
 
@@ -182,7 +182,7 @@ def _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace
             history[k, i, 0], history[k, i, 1] = history[k, i + 1, 0], history[k, i + 1, 1]
         history[k, window, 0], history[k, window, 1] = q[k, 0], q[k, 1]
         row = blown_up_row if unstable[k] else obs[k]  # a blown-up agent's observation goes to scratch
-        average_velocity[k, 0], average_velocity[k, 1] = _observe_agent(
+        average_velocity[k, 0], average_velocity[k, 1] = observe_agent(
             tree, workspace, q[k], v[k], body_contact[k], rules, history[k], steps[k], clock_steps, target[k], row,
             pose[k])
         for side in range(2):  # the rates as the policy sees them (float32)
@@ -208,7 +208,7 @@ def finish_agents_kernel(first, last, tree_fields, rules_fields, out_fields, q, 
                          switch_step):
     """``_finish_agents`` for agents first..last-1 with a fresh workspace: it allocates nothing
     itself, so it runs without Numba's reference counting (``physics.compile``)."""
-    workspace = _observation_workspace(Tree(*tree_fields), DecisionRules(*rules_fields).bodies.shape[0])
+    workspace = observation_workspace(Tree(*tree_fields), DecisionRules(*rules_fields).bodies.shape[0])
     _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace, np.empty(obs.shape[1], obs.dtype),
                    q, v, status, body_contact, history, steps, target, last_touchdown, feet_before, foot_air_time, obs, pose,
                    agent_skill, switch_step)

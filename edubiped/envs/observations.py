@@ -23,7 +23,7 @@ from physics.spatial import velocity_at_point
 #: the offsets the kernels write at (``AT``) and the table in docs/environment.md derive from it.
 #: "heading" = world axes turned by the pelvis' yaw, so the observation does not change when the
 #: biped turns about the vertical. To add a part: add its row here and write it in ``_observe_body``
-#: (or ``_observe_agent``) at ``AT.<name>``; a test checks that every part is written.
+#: (or ``observe_agent``) at ``AT.<name>``; a test checks that every part is written.
 N_BODIES = len(BODY_NAMES)
 OBSERVATION_LAYOUT = [
     ("pelvis_height", 1, "pelvis origin height above the ground", "world", "m"),
@@ -121,7 +121,7 @@ ObservationWorkspace = namedtuple("ObservationWorkspace", ["data", "com", "com_v
 
 
 @njit(cache=True, inline="always")
-def _observation_workspace(tree, n_bodies):
+def observation_workspace(tree, n_bodies):
     return ObservationWorkspace(make_data(tree), np.zeros((n_bodies, 3)), np.zeros((n_bodies, 3)),
                                 np.zeros((n_bodies, 3)))
 
@@ -130,7 +130,7 @@ def _observation_workspace(tree, n_bodies):
 def _observe_body(tree, workspace, q, v, rules, out, pose):
     """Fill one agent's observation parts that come from its configuration q and velocity v (all
     but ``average_velocity``, ``target_velocity`` and ``ground_contact``, from the episode's
-    bookkeeping: ``_observe_agent``), and its ``pose`` row."""
+    bookkeeping: ``observe_agent``), and its ``pose`` row."""
     data, com, com_velocity, omega = workspace
     forward_kinematics_kernel(tree, data, q, v)
     # Scalar indexing into arrays bound once: slices and lookups inside the loops would each cost
@@ -193,7 +193,7 @@ def _average_velocity(history, steps, window, control_dt):
 
 
 @no_refcount_jit  # compiled once, not inlined: both restart_kernel and _finish_agents call it
-def _observe_agent(tree, workspace, q, v, body_contact, rules, history, steps, clock_steps, target, out, pose):
+def observe_agent(tree, workspace, q, v, body_contact, rules, history, steps, clock_steps, target, out, pose):
     """Fill one agent's whole observation row and pose row; returns its average velocity v̄.
     ``steps``: decisions in the episode; ``clock_steps``: since the gait clock started."""
     _observe_body(tree, workspace, q, v, rules, out, pose)

@@ -28,20 +28,22 @@ from edubiped.cluster.runners import make_runner
 from edubiped.cluster.schedule import TrialPlan, run_trials
 from edubiped.cluster.trial import SliceTask
 from edubiped.files import atomic_write_text
+from edubiped.progress import finish
 from edubiped.rl.checkpoints import load_policy
+from edubiped.rl.evaluation import run_episodes, unassisted_env
 from edubiped.rl.metrics import read_metrics
 from edubiped.rl.runlock import RunLock
-from edubiped.rl.training import load_run_config
+from edubiped.rl.runs import load_run_config
 
 #: Each experiment: the shipped config it trains, its arms {arm: [--set overrides]} (or the dotted
 #: path of such a table), and the module that evaluates a slice and summarises the arms: its
 #: ``evaluate_slice``, ``landed_line``, ``summarise`` and ``headline`` (this module's for curriculum).
 EXPERIMENTS = {
     "curriculum": {"config": "walk", "arms": {"curriculum": [], "no_curriculum": ["curriculum.enabled=false"]},
-                   "module": "edubiped.rl.experiment"},
+                   "module": "edubiped.experiments.experiment"},
     # stand and walk: two policies against one with a switched reward, evaluated under switching
-    "multiskill": {"config": "multiskill", "arms": "edubiped.rl.multiskill_experiment:ARMS", "eval_episodes": 10,
-                   "eval_seconds": 60.0, "module": "edubiped.rl.multiskill_experiment"},
+    "multiskill": {"config": "multiskill", "arms": "edubiped.experiments.multiskill_experiment:ARMS", "eval_episodes": 10,
+                   "eval_seconds": 60.0, "module": "edubiped.experiments.multiskill_experiment"},
 }
 EVAL_COLUMNS = ("env_steps", "episodes", "survived", "falls", "mean_time_alive", "mean_forward_speed",
                 "target_velocity", "mean_abs_drift", "wall_seconds",
@@ -51,43 +53,25 @@ SPEED_TOLERANCE = 0.2  # "walks": survives, and the mean forward speed is within
 
 def evaluate_unassisted(run_dir, episodes=5, seconds=20.0, seed=10_000):
     """One episode per agent, ``episodes`` agents, of at most ``seconds`` s, without any assistance,
-    deterministic actions from ``checkpoints/latest.pt``. Returns a dict: survived (episodes that
-    reached the limit without a fall), falls, mean time alive (s), mean forward speed (distance
-    along +x over time alive, m/s), mean |y| at the end (sideways drift off the path, m) and three
-    gait figures of ``edubiped.biped.gait`` (pelvis height ratio, flight fraction, touchdowns per
-    second per foot, NaN when every episode fell within its first second)."""
-    from edubiped.biped.gait import GaitRecorder
-    from edubiped.envs import BipedVecEnv
-
+    deterministic actions from ``checkpoints/latest.pt`` (``edubiped.rl.evaluation.run_episodes``).
+    Returns a dict: survived (episodes that reached the limit without a fall), falls, mean time alive
+    (s), mean forward speed (displacement along +x over time alive, m/s), mean sideways drift off the
+    path at the end (m) and three gait figures of ``edubiped.biped.gait`` (pelvis height ratio, flight
+    fraction, touchdowns per second per foot, NaN when every episode fell within its first second)."""
     config = load_run_config(run_dir)
     env_table = {k: v for k, v in config["env"].items() if k not in ("skill", "num_agents")}
-    probe_dt = env_table.get("physics_dt", 0.005) * env_table.get("decision_period", 6)
-    env_table["episode_steps"] = max(1, round(seconds / probe_dt))
-    env = BipedVecEnv(episodes, skill=config["env"]["skill"], config=env_table)  # no curriculum: unassisted
+    env = unassisted_env(config["env"]["skill"], episodes, seconds, config=env_table)
     policy = load_policy(run_dir, "latest")
-    obs, info = env.reset(seed=seed)
-    start = info["pelvis_position"].copy()
-    end = start.copy()
-    running = np.ones(episodes, bool)
-    time_alive, fell = np.zeros(episodes), np.zeros(episodes, bool)
-    gait = GaitRecorder(env)
-    while running.any():
-        obs, _, terminated, truncated, info = env.step(policy.act(obs, deterministic=True))
-        ended = running & (terminated | truncated)  # info is that of the ending step (SAME_STEP autoreset)
-        gait.record(env, info, ended)
-        time_alive[ended] = info["time"][ended]
-        fell[ended] = info["fell"][ended]
-        end[ended] = info["pelvis_position"][ended]
-        running &= ~ended
+    records, figures = run_episodes(env, lambda obs: policy.act(obs, deterministic=True), seed, gait=True)
     env.close()
-    figures = gait.figures()
+    fell, time_alive = records["fell"], records["time_alive"]
     return {"episodes": episodes, "survived": int(np.sum(~fell & (time_alive >= seconds - 1e-6))),
             "pelvis_height_ratio": figures["pelvis_height_ratio"], "flight_fraction": figures["flight_fraction"],
             "strides_per_second": 0.5 * (figures["strides_per_second_left"] + figures["strides_per_second_right"]),
             "falls": int(fell.sum()), "mean_time_alive": float(time_alive.mean()),
-            "mean_forward_speed": float(np.mean((end[:, 0] - start[:, 0]) / np.maximum(time_alive, 1e-9))),
-            "target_velocity": float(np.mean(info["target_velocity"])),
-            "mean_abs_drift": float(np.mean(np.abs(end[:, 1])))}
+            "mean_forward_speed": float(np.mean(records["forward_speed"])),
+            "target_velocity": float(np.mean(records["target_velocity"])),
+            "mean_abs_drift": float(np.mean(records["drift"]))}
 
 
 def evaluate_slice(run_dir, env_steps, episodes=5, seconds=20.0):
@@ -96,18 +80,18 @@ def evaluate_slice(run_dir, env_steps, episodes=5, seconds=20.0):
     resumes, from ``metrics.csv``) and return it."""
     result = evaluate_unassisted(run_dir, episodes, seconds)
     result.update(env_steps=env_steps, wall_seconds=read_metrics(run_dir)[-1]["wall_seconds"])
-    _write_rows(Path(run_dir) / "eval.csv", _read_rows(Path(run_dir) / "eval.csv") + [result], EVAL_COLUMNS)
+    write_rows(Path(run_dir) / "eval.csv", read_rows(Path(run_dir) / "eval.csv") + [result], EVAL_COLUMNS)
     return result
 
 
-def _read_rows(path):
+def read_rows(path):
     if not Path(path).exists():
         return []
     with open(path, newline="") as f:
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
 
 
-def _write_rows(path, rows, columns):
+def write_rows(path, rows, columns):
     def cell(row, column):  # a column an older file lacks is NaN
         value = row.get(column, math.nan)
         if isinstance(value, float) and value.is_integer() and abs(value) < 2**53:
@@ -150,13 +134,13 @@ def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="res
 
     def plan(arm, seed):
         run_dir = root / arm / f"seed_{seed}"
-        evals = _read_rows(run_dir / "eval.csv")
+        evals = read_rows(run_dir / "eval.csv")
 
         def make_task(point):
             config = config_module.load_config(spec["config"], overrides_of(arm, seed))
             fresh = not (run_dir / "checkpoints" / "latest.pt").exists()
             if not fresh:
-                config = _config_to_resume(run_dir, config, echo if run_dir not in noted else None)
+                config = config_to_resume(run_dir, config, echo if run_dir not in noted else None)
                 noted.add(run_dir)
             return SliceTask(f"{arm}/seed_{seed}", config, point, after=(
                 f"{spec['module']}:evaluate_slice", {"episodes": eval_episodes, "seconds": eval_seconds}),
@@ -208,11 +192,7 @@ def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="res
     summary = summarise()
     lines = [f"done: {root}/summary.md (curves.png beside it)", *report.headline(summary, eval_episodes, eval_seconds)]
     lines += [f"  given up: {key}: {error}; run the same command to try it again" for key, error in given_up.items()]
-    if progress is not None:
-        progress.close(lines)
-    else:
-        for line in lines:
-            echo(line)
+    finish(lines, progress, echo)
     return summary
 
 
@@ -257,7 +237,7 @@ def initial_checkpoints(arm_configs, sources, results_dir="results"):
     return initial
 
 
-def _config_to_resume(run_dir, config, echo=None):
+def config_to_resume(run_dir, config, echo=None):
     """A run resumes with the configuration it started with (its ``config.toml``), so that an edit
     of a shipped config between two slices cannot change an experiment half-way; only ``ppo.max_steps``
     (a longer ``--steps`` extends the runs) and ``run.threads`` (the share of the cores where the slice
@@ -298,7 +278,7 @@ def summarise(root, spec, seeds, eval_episodes, eval_seconds, survive_fraction=0
     """summary.csv, summary.md and curves.png for the arms of an experiment folder."""
     rows, curves = [], {}
     for arm in spec["arms"]:
-        per_seed = [_read_rows(root / arm / f"seed_{seed}" / "eval.csv") for seed in range(seeds)]
+        per_seed = [read_rows(root / arm / f"seed_{seed}" / "eval.csv") for seed in range(seeds)]
         per_seed = [evals for evals in per_seed if evals]
         if not per_seed:
             continue
@@ -317,7 +297,7 @@ def summarise(root, spec, seeds, eval_episodes, eval_seconds, survive_fraction=0
                for stat, fn in (("mean", np.mean), ("spread", np.ptp))},
         })
     if rows:
-        _write_rows(root / "summary.csv", rows, list(rows[0]))
+        write_rows(root / "summary.csv", rows, list(rows[0]))
         atomic_write_text(root / "summary.md", summary_table(rows, eval_episodes, survive_fraction) + "\n"
                           + evaluations_table(root, spec, seeds) + "\n" + lesson_changes(root, spec, seeds))
         _plot_curves(root / "curves.png", curves)
@@ -354,7 +334,7 @@ def evaluations_table(root, spec, seeds):
              "| drift (m) | touchdowns/s per foot |", "|---|---|---|---|---|---|---|---|"]
     for arm in spec["arms"]:
         for seed in range(seeds):
-            for row in _read_rows(root / arm / f"seed_{seed}" / "eval.csv"):
+            for row in read_rows(root / arm / f"seed_{seed}" / "eval.csv"):
                 lines.append(f"| {arm} | {seed} | {row['env_steps'] / 1e6:.2f}M | {row['survived']:.0f}/"
                              f"{row['episodes']:.0f} | {row['mean_time_alive']:.1f} | {row['mean_forward_speed']:.2f} "
                              f"| {row['mean_abs_drift']:.2f} | {row.get('strides_per_second', math.nan):.1f} |")

@@ -8,7 +8,7 @@ switch wait for a foot event? Arms, all from ``edubiped/configs/multiskill.toml`
 - ``timed_switch``: (c) = (a) with each switch waiting for a left-foot touchdown (time-out 1 s);
 - ``global_input``: (d) = (a) with one input for all agents (they switch together).
 
-``edubiped.rl.experiment.run_experiment`` runs it as it runs the curriculum experiment (a slice of
+``edubiped.experiments.experiment.run_experiment`` runs it as it runs the curriculum experiment (a slice of
 ``eval_every`` env steps at a time, round-robin over seeds and arms, here, side by side or on Ray;
 each run an ordinary multi-skill run folder ``results/ID/<arm>/seed_<s>/``; running the command
 again resumes); this module says what a slice is judged by: an unassisted evaluation under the same
@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from edubiped.files import atomic_write_text
-from edubiped.rl.experiment import _read_rows, _write_rows, plot_arm_curves, plus_minus
+from edubiped.experiments.experiment import read_rows, write_rows, plot_arm_curves, plus_minus
 from edubiped.rl.metrics import read_metrics
 from edubiped.rl.multiskill import evaluate_switching
 
@@ -46,7 +46,7 @@ def evaluate_slice(run_dir, env_steps, episodes=10, seconds=60.0):
     time so far, from ``metrics.csv``) and returned."""
     result = evaluate_switching(run_dir, episodes=episodes, seconds=seconds)
     result.update(env_steps=env_steps, wall_seconds=read_metrics(run_dir)[-1]["wall_seconds"])
-    _write_rows(Path(run_dir) / "eval.csv", _read_rows(Path(run_dir) / "eval.csv") + [result], EVAL_COLUMNS)
+    write_rows(Path(run_dir) / "eval.csv", read_rows(Path(run_dir) / "eval.csv") + [result], EVAL_COLUMNS)
     return result
 
 
@@ -68,7 +68,7 @@ def summarise(root, spec, seeds, eval_episodes, eval_seconds, **unused):
     """summary.csv, summary.md and curves.png: per arm the last evaluation, mean ± spread over seeds."""
     rows, curves = [], {}
     for arm in spec["arms"]:
-        per_seed = [evals for evals in (_read_rows(root / arm / f"seed_{s}" / "eval.csv") for s in range(seeds))
+        per_seed = [evals for evals in (read_rows(root / arm / f"seed_{s}" / "eval.csv") for s in range(seeds))
                     if evals]
         if not per_seed:
             continue
@@ -82,7 +82,7 @@ def summarise(root, spec, seeds, eval_episodes, eval_seconds, **unused):
             row[f"{key}_spread"] = float(np.ptp(finite)) if len(finite) else float("nan")
         rows.append(row)
     if rows:
-        _write_rows(root / "summary.csv", rows, list(rows[0]))
+        write_rows(root / "summary.csv", rows, list(rows[0]))
         atomic_write_text(root / "summary.md", summary_table(rows, eval_episodes, eval_seconds))
         _plot(root / "curves.png", curves)
     return rows

@@ -34,9 +34,10 @@ from edubiped.cluster.runners import make_runner
 from edubiped.cluster.schedule import TrialPlan, run_trials
 from edubiped.cluster.trial import SliceTask
 from edubiped.files import atomic_write, atomic_write_text
+from edubiped.progress import finish
 from edubiped.rl.metrics import read_metrics
 from edubiped.rl.runlock import RunLock
-from edubiped.rl.training import run_dir_path
+from edubiped.rl.runs import run_dir_path
 
 FINAL_UPDATES = 5
 TRIAL_FILE = "trial.json"
@@ -105,7 +106,7 @@ def _value_text(value):
     """A value as it reads in a folder name: TOML's spelling, [a, b] as a_b, other characters as _."""
     if isinstance(value, (list, tuple)):
         return "_".join(_value_text(v) for v in value)
-    text = config_module._toml_value(value) if not isinstance(value, str) else value
+    text = config_module.toml_value(value) if not isinstance(value, str) else value
     return re.sub(r"[^A-Za-z0-9.+-]", "_", text) or "_"
 
 
@@ -118,7 +119,7 @@ def expand(grid):
     combinations = []
     for values in itertools.product(*(values for _, values in grid)):
         name = "__".join(f"{label}={_value_text(value)}" for label, value in zip(names, values))
-        overrides = [f"{key}={config_module._toml_value(value)}" for (key, _), value in zip(grid, values)]
+        overrides = [f"{key}={config_module.toml_value(value)}" for (key, _), value in zip(grid, values)]
         combinations.append({"name": name, "values": dict(zip((key for key, _ in grid), values)),
                              "overrides": overrides})
     seen = {}
@@ -158,7 +159,7 @@ def run_sweep(config_name, grid_specs, seeds=3, steps=None, run_id=None, results
     is tried ``retries`` more times. ``progress`` (an ``edubiped.progress.Progress``) counts env steps.
     ``slice_function`` replaces ``edubiped.cluster.trial.train_slice`` (tests inject faults with it)."""
     from edubiped.cluster.trial import train_slice
-    from edubiped.rl.experiment import _config_to_resume
+    from edubiped.experiments.experiment import config_to_resume
     from edubiped.rl.training import make_env
 
     grid = parse_grid(grid_specs)
@@ -183,7 +184,7 @@ def run_sweep(config_name, grid_specs, seeds=3, steps=None, run_id=None, results
         def make_task(point):
             config = configs[combination["name"], seed]
             if (run_dir / "checkpoints" / "latest.pt").exists():  # resumes with its own config.toml
-                config = _config_to_resume(run_dir, config, echo if run_dir not in noted else None)
+                config = config_to_resume(run_dir, config, echo if run_dir not in noted else None)
                 noted.add(run_dir)
             return SliceTask(f"{combination['name']}/seed_{seed}", config, point)
 
@@ -232,11 +233,7 @@ def run_sweep(config_name, grid_specs, seeds=3, steps=None, run_id=None, results
     rows.given_up = given_up
     lines = [f"done: {root}/summary.md (summary.csv, trials.csv, curves.png beside it)", *summary_table(rows, grid)]
     lines += [f"given up: {key}: {error}; run the same command to try it again" for key, error in given_up.items()]
-    if progress is not None:
-        progress.close(lines)
-    else:
-        for line in lines:
-            echo(line)
+    finish(lines, progress, echo)
     return rows
 
 

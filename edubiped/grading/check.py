@@ -27,7 +27,7 @@ class ForbiddenCall(GradeFailure):
     pass
 
 
-def _short_exception(exc, path):
+def short_exception(exc, path):
     """'SyntaxError at line 12: invalid syntax', 'NameError at line 30 of ex2_4_aba.py: ...'."""
     if isinstance(exc, SyntaxError):
         return f"{type(exc).__name__} at line {exc.lineno}: {exc.msg}"
@@ -57,7 +57,7 @@ def load_student(folder, exercise):
     except BaseException as exc:  # a SystemExit from a student's file included
         if type(exc).__name__ == "Failed":  # pytest-timeout's "Timeout >Ns" while importing
             raise
-        raise GradeFailure(f"could not import {path.name}: {_short_exception(exc, path)}") from None
+        raise GradeFailure(f"could not import {path.name}: {short_exception(exc, path)}") from None
     finally:
         sys.path.remove(str(folder))
     module.__grading_path__ = path

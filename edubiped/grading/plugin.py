@@ -20,7 +20,7 @@ import zlib
 import numpy as np
 import pytest
 
-from edubiped.grading.check import GradeFailure, StudentFunctions, _short_exception, load_student
+from edubiped.grading.check import GradeFailure, StudentFunctions, short_exception, load_student
 from edubiped.grading.exercises import BY_ID, reread
 
 
@@ -81,7 +81,7 @@ def _feedback(item, excinfo):
                    "for input?)")
     else:
         student_dir = pathlib.Path(item.config.getoption("--student-dir")).resolve()
-        message = _short_exception(exc, student_dir / f"{exercise.stem}.py")
+        message = short_exception(exc, student_dir / f"{exercise.stem}.py")
         if " at line " not in message.split(":")[0]:
             message += " (while checking what your function returned: look at its type and shape)"
     return f"{message}\nReread: {reread(exercise)}"

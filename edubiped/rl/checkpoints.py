@@ -9,6 +9,7 @@ from pathlib import Path
 
 import torch
 
+from edubiped.envs.observations import OBSERVATION_SIZE, fit_observation
 from edubiped.files import RESUME_HINT, atomic_write
 
 FORMAT = "edubiped-ppo-v1"
@@ -35,8 +36,10 @@ def save_checkpoint(path, trainer, config, skill, env_name):
     atomic_torch_save(make_checkpoint(trainer, config, skill, env_name), path)
 
 
-def load_checkpoint(path):
-    """Load and sanity-check a checkpoint; raises CheckpointError with a one-line reason."""
+def load_checkpoint_file(path, format, what):
+    """The dict a checkpoint file holds, loaded with ``weights_only=True`` (nothing in it can run
+    code), if its ``format`` is ``format``; CheckpointError in one line otherwise (``what``: the
+    kind of checkpoint expected, for the message)."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
@@ -45,8 +48,14 @@ def load_checkpoint(path):
     except Exception as error:  # truncated file, not a torch file, or a forbidden pickle
         reason = str(error).strip().splitlines()[0][:120] if str(error).strip() else type(error).__name__
         raise CheckpointError(f"checkpoint {str(path)!r} is corrupt or not an edubiped checkpoint ({reason})") from None
-    if not isinstance(checkpoint, dict) or checkpoint.get("format") != FORMAT:
-        raise CheckpointError(f"checkpoint {str(path)!r} is not an edubiped PPO checkpoint (format {FORMAT})")
+    if not isinstance(checkpoint, dict) or checkpoint.get("format") != format:
+        raise CheckpointError(f"checkpoint {str(path)!r} is not {what} (format {format})")
+    return checkpoint
+
+
+def load_checkpoint(path):
+    """Load and sanity-check a single-policy checkpoint; raises CheckpointError with a one-line reason."""
+    checkpoint = load_checkpoint_file(path, FORMAT, "an edubiped PPO checkpoint")
     for key in ("model", "normalizer", "obs_dim", "act_dim", "config"):
         if key not in checkpoint:
             raise CheckpointError(f"checkpoint {str(path)!r} is incomplete: it has no {key!r}")
@@ -94,8 +103,6 @@ def add_clock_inputs(state, obs_dim):
     returned as it is unless it has ``OBSERVATION_SIZE`` inputs and ``obs_dim`` is that + 2 (anything
     else is for ``check_compatible`` to refuse). Example: the shipped stand (118 inputs) starting a
     stand policy in the walk's env with a clock (120)."""
-    from edubiped.envs.observations import OBSERVATION_SIZE
-
     if not (int(state["obs_dim"]) == OBSERVATION_SIZE and int(obs_dim) == OBSERVATION_SIZE + CLOCK_SIZE):
         return state
     model = dict(state["model"])
@@ -143,7 +150,7 @@ def load_policy(path_or_run, checkpoint="latest", results_dir="results", seed=0)
     metadata = {"skill": data.get("skill"), "obs_dim": int(data["obs_dim"]), "act_dim": int(data["act_dim"]),
                 "env_steps": int(data.get("env_steps", 0)), "config": data["config"], "env": data.get("env"),
                 "path": str(path)}
-    return TrainedPolicy(model, normalizer, metadata, seed=seed)
+    return TrainedPolicy(model, normalizer, metadata, seed=seed, fit_observation=fit_observation)
 
 
 #: What a shipped policy keeps of a training checkpoint: enough to act, nothing to resume from.

@@ -1,5 +1,6 @@
 """``metrics.csv``: one row of numbers per PPO update, written atomically, read back for plots."""
 import csv
+import math
 from pathlib import Path
 
 from edubiped.files import RESUME_HINT, atomic_write
@@ -60,3 +61,15 @@ def _parse_number(text):
 
 def read_metrics(run_dir):
     return MetricsLog(Path(run_dir) / "metrics.csv").load().rows
+
+
+def progress_line(row, max_steps, extra=""):
+    """One update's line: steps, speed, return, episode length, the curriculum's lesson where there is
+    one, the update's statistics where one policy trains, and ``extra`` (a multi-skill run's)."""
+    ret = "   n/a" if math.isnan(row["mean_return"]) else f"{row['mean_return']:8.2f}"
+    length = "n/a" if math.isnan(row["mean_length"]) else f"{row['mean_length']:.0f}"
+    assist = f"  lesson {row['lesson']:.1f} assist {row['assist_scale']:.2f}" if "lesson" in row else ""
+    stats = (f"  kl {row['approx_kl']:.4f}  clip {row['clip_fraction']:.3f}  ev {row['explained_variance']:.2f}"
+             if "approx_kl" in row else "")
+    return (f"update {row['update']:4d}  steps {row['env_steps']:>9d}/{max_steps}  "
+            f"{row['steps_per_second']:6.0f} steps/s  return {ret}  length {length}{assist}{stats}{extra}")

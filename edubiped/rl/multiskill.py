@@ -32,23 +32,23 @@ the stepCount of one skill to the maximum stepCount"). ``skills_at(multiskill, e
 schedule.
 """
 import math
-import signal
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from curriculum import Curriculum, CurriculumMonitor
+from curriculum import Curriculum
 from edubiped import config as config_module
 from edubiped.config import ConfigError
-from edubiped.files import RESUME_HINT, atomic_write_text
-from edubiped.rl.checkpoints import CheckpointError, atomic_torch_save, find_checkpoint
-from edubiped.rl.metrics import MetricsLog
+from edubiped.envs.observations import fit_observation
+from edubiped.rl.checkpoints import CheckpointError, atomic_torch_save, find_checkpoint, load_checkpoint_file
+from edubiped.rl.metrics import progress_line
+from edubiped.rl.runs import load_run_config
 from edubiped.rl.ppo import (ActorCritic, RunningObsNormalizer, TrainedPolicy, apply_log_std_schedule,
                              batched_values, compute_gae, explained_variance, numpy_to_tensors, ppo_update,
-                             scheduled_log_std, symmetry_maps, tensors_to_numpy)
+                             scheduled_log_std, tensors_to_numpy)
+from edubiped.rl.symmetry import symmetry_maps
 
 FORMAT = "edubiped-multiskill-v1"
 SHARED = "shared"  # the baseline's one policy
@@ -82,6 +82,9 @@ def check_multiskill(config):
                           f"{', '.join(FOOT_EVENTS)}")
     if config["run"]["env"] != "biped":
         raise ConfigError(f"run.env = {config['run']['env']!r}: a multi-skill run needs the biped (run.env = \"biped\")")
+    if config["run"]["device"] != "cpu":  # its rollouts, values and updates are CPU tensors
+        raise ConfigError(f"run.device = {config['run']['device']!r}: a multi-skill run trains on the CPU; "
+                          "set run.device = \"cpu\"")
     for name, keys in table["policy_ppo"].items():
         if name not in policy_names(table):
             raise ConfigError(f"multiskill.policy_ppo names {name!r}, which is not a policy of this run; valid: "
@@ -214,8 +217,8 @@ class MultiSkillTrainer:
     """Every policy of a multi-skill run, the env, the controller and the counters: all a checkpoint
     restores (module docstring). ``train_one_update()`` runs one round and returns its metrics row."""
 
-    def __init__(self, env, config, seed=0, device="cpu"):
-        self.env, self.config = env, config
+    def __init__(self, env, config, seed=0, rollout_threads=None):
+        self.env, self.config, self.rollout_threads = env, config, rollout_threads
         self.table = check_multiskill(config)
         self.ppo = dict(config["ppo"])
         self.num_envs = env.num_envs
@@ -225,7 +228,7 @@ class MultiSkillTrainer:
         np.random.seed(seed)
         self.generator = torch.Generator().manual_seed(seed)  # action noise and minibatch order, all policies
         self.names = policy_names(self.table)
-        self.policies = [SkillPolicy(name, self.obs_dim, self.act_dim, skill_ppo(config, name), device)
+        self.policies = [SkillPolicy(name, self.obs_dim, self.act_dim, skill_ppo(config, name))
                          for name in self.names]
         self.owner_of_skill = policy_of_skill(self.table)
         # Yu et al. 2018's mirror-symmetry loss for the policies whose symmetry_weight > 0 (one set of maps)
@@ -246,10 +249,11 @@ class MultiSkillTrainer:
     def done(self):
         return self.env_steps >= self.ppo["max_steps"]
 
-    def learning_rate(self, policy):
+    def learning_rate(self, policy, env_steps=None):
+        """``policy``'s learning rate after ``env_steps`` (default: the run's so far)."""
         lr = policy.ppo["learning_rate"]
         if policy.ppo["learning_rate_schedule"] == "linear":
-            lr *= max(1.0 - self.env_steps / self.ppo["max_steps"], 0.0)
+            lr *= max(1.0 - (self.env_steps if env_steps is None else env_steps) / self.ppo["max_steps"], 0.0)
         return lr
 
     def _schedule(self):
@@ -333,14 +337,19 @@ class MultiSkillTrainer:
         for policy in self.policies:  # σ over the run's steps, as the learning rate
             apply_log_std_schedule([policy.model], {**policy.ppo, "max_steps": self.ppo["max_steps"]}, self.env_steps)
         num_steps = max(1, math.ceil(self.ppo["buffer_size"] * len(in_play) / self.num_envs))
+        update_threads = torch.get_num_threads()
+        if self.rollout_threads:
+            torch.set_num_threads(min(self.rollout_threads, update_threads))
         grid = self.collect(num_steps)
+        torch.set_num_threads(update_threads)
         rollout_seconds = time.perf_counter() - start
         start = time.perf_counter()
         advantages, returns, values = self.advantages(grid)
-        self.env_steps += num_steps * self.num_envs
-        self.updates += 1
+        # The counters move once every policy has updated (a Ctrl-C before leaves them, and latest.pt,
+        # at the last whole round); the learning rates are those of the steps after this round.
+        env_steps, updates = self.env_steps + num_steps * self.num_envs, self.updates + 1
         episodes = grid["episode_returns"]
-        row = {"update": self.updates, "env_steps": self.env_steps, "episodes": len(episodes),
+        row = {"update": updates, "env_steps": env_steps, "episodes": len(episodes),
                "mean_return": float(np.mean(episodes)) if episodes else float("nan"),
                "mean_length": float(np.mean(grid["episode_lengths"])) if episodes else float("nan"),
                "falls": grid["falls"], "switches": grid["switches"], "skills_in_training": len(self.allowed)}
@@ -350,7 +359,8 @@ class MultiSkillTrainer:
             row[f"{name}/speed_error"] = total / count if count else float("nan")
             row[f"{name}/mean_reward"] = float(grid["rewards"][grid["skill"] == s].mean()) if count else float("nan")
         for p, policy in enumerate(self.policies):
-            row.update(self._update_policy(p, policy, grid, advantages, returns, values))
+            row.update(self._update_policy(p, policy, grid, advantages, returns, values, env_steps))
+        self.env_steps, self.updates = env_steps, updates
         update_seconds = time.perf_counter() - start
         row.update(rollout_seconds=rollout_seconds, update_seconds=update_seconds,
                    steps_per_second=num_steps * self.num_envs / (rollout_seconds + update_seconds))
@@ -380,14 +390,15 @@ class MultiSkillTrainer:
                                           self.ppo["gamma"], self.ppo["lambd"])
         return advantages, returns, values
 
-    def _update_policy(self, p, policy, grid, advantages, returns, values):
-        """PPO on the steps policy ``p`` took (only those), then its normaliser; its metrics."""
+    def _update_policy(self, p, policy, grid, advantages, returns, values, env_steps):
+        """PPO on the steps policy ``p`` took (only those), then its normaliser; its metrics.
+        ``env_steps``: the run's steps after this round (the learning rate's schedule)."""
         mask = grid["owner"] == p
         count = int(mask.sum())
         prefix = f"{policy.name}/"
         if count == 0:
             return {prefix + "learned_steps": 0}
-        lr = self.learning_rate(policy)
+        lr = self.learning_rate(policy, env_steps)
         for group in policy.optimizer.param_groups:
             group["lr"] = lr
         device = policy.device
@@ -455,17 +466,7 @@ def save_checkpoint(path, trainer, config):
 
 def load_checkpoint(path):
     """A multi-skill checkpoint (``weights_only``), or CheckpointError in one line."""
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
-    try:
-        data = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:
-        reason = str(error).strip().splitlines()[0][:120] if str(error).strip() else type(error).__name__
-        raise CheckpointError(f"checkpoint {str(path)!r} is corrupt or not an edubiped checkpoint ({reason})") from None
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
-        raise CheckpointError(f"checkpoint {str(path)!r} is not a multi-skill checkpoint (format {FORMAT})")
-    return data
+    return load_checkpoint_file(path, FORMAT, "a multi-skill checkpoint")
 
 
 def export_skill_policy(path_or_run, out_path, skill=None, checkpoint="best", results_dir="results"):
@@ -510,7 +511,8 @@ def load_skill_policies(path_or_run, checkpoint="latest", results_dir="results",
         normalizer.load_state_dict(state["normalizer"])
         loaded[name] = TrainedPolicy(model, normalizer, {
             "skill": name, "obs_dim": int(data["obs_dim"]), "act_dim": int(data["act_dim"]),
-            "env_steps": int(data["env_steps"]), "config": config, "env": "biped", "path": str(path)}, seed=seed)
+            "env_steps": int(data["env_steps"]), "config": config, "env": "biped", "path": str(path)}, seed=seed,
+            fit_observation=fit_observation)
     names = policy_names(table)
     return {skill: loaded[names[p]] for skill, p in zip(table["skills"], policy_of_skill(table))}
 
@@ -554,100 +556,45 @@ def is_multiskill(config):
 
 
 # ================================================================================================
-# The run folder: like train_run's (config.toml, metrics.csv, checkpoints/, curriculum_<skill>.csv)
+# The run: what training.train_run, the one training loop, needs of a multi-skill run
 # ================================================================================================
-def train_multiskill_run(config, run_dir, resume=False, initialize_from=None, echo=print, make_plots_at_end=True,
-                         stop_after_updates=None, stop_at_env_steps=None, progress=None):
-    """Train every policy of a multi-skill ``config`` into ``run_dir`` (as ``training.train_run``:
-    ``latest.pt`` after every round holds every policy; ``resume`` restores them all exactly). Returns
-    the trainer."""
-    from edubiped.rl.training import Terminated, _raise_terminated, apply_threads, prune_step_checkpoints
+class MultiSkillRun:
+    """A multi-skill run for ``training.train_run``: the env with every skill, a ``MultiSkillTrainer``,
+    and how its checkpoints (every policy in one file), starting weights (``POLICY=RUN``), curriculum
+    files (``curriculum_<skill>.csv``) and progress line look. ``rollout_threads``: torch's threads
+    while collecting (``runs.apply_threads``)."""
 
-    run_dir = Path(run_dir)
-    (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
-    apply_threads(config)
-    seed = config["run"]["seed"]
-    env = make_multiskill_env(config, seed=seed)
-    trainer = MultiSkillTrainer(env, config, seed=seed, device=config["run"]["device"])
-    latest = run_dir / "checkpoints" / "latest.pt"
-    metrics = MetricsLog(run_dir / "metrics.csv")
-    monitors = {name: CurriculumMonitor(run_dir / f"curriculum_{name}.csv", controller.curriculum,
-                                        write_text=lambda path, text: atomic_write_text(path, text, RESUME_HINT))
-                for name, controller in env.curricula.items()}
-    if resume:
-        trainer.load_state_dict(load_checkpoint(latest))
-        metrics.load(keep_up_to_update=trainer.updates)
-        metrics.write()
-        for monitor in monitors.values():
-            monitor.load(up_to_env_step=env.total_steps)
-        echo(f"resuming {run_dir.name} at round {trainer.updates}, {trainer.env_steps} env steps")
-    else:
-        config_module.write_toml(config, run_dir / "config.toml")
-        for name, path in initialize_policies(trainer, initialize_from or (), run_dir.parent).items():
-            echo(f"initialised the {name} policy's weights and normaliser from {path}")
-    interval = config["run"]["checkpoint_interval"]
-    this_call = 0
-    main_thread = threading.current_thread() is threading.main_thread()
-    previous_handler = signal.signal(signal.SIGTERM, _raise_terminated) if main_thread else None
-    if progress is not None:
-        goal = config["ppo"]["max_steps"]
-        progress.start(total=min(goal, stop_at_env_steps) if stop_at_env_steps else goal, done=trainer.env_steps)
-    try:
-        while not trainer.done():
-            if stop_after_updates is not None and this_call >= stop_after_updates:
-                break
-            if stop_at_env_steps is not None and trainer.env_steps >= stop_at_env_steps:
-                break
-            steps_before = trainer.env_steps
-            row = trainer.train_one_update()
-            this_call += 1
-            for change in env.pop_curriculum_changes():
-                monitors[change["skill"]].record(change["env_step"], change["skill"], change)
-            for name, controller in env.curricula.items():
-                row[f"{name}/lesson"] = float(np.mean(controller.lessons()))
-            row["wall_seconds"] = (metrics.rows[-1]["wall_seconds"] if metrics.rows else 0.0) + \
-                row["rollout_seconds"] + row["update_seconds"]
-            improved = row["episodes"] > 0 and row["mean_return"] > trainer.best_return
-            if improved:
-                trainer.best_return = row["mean_return"]
-            metrics.append(row)
-            save_checkpoint(latest, trainer, config)
-            if improved:
-                save_checkpoint(run_dir / "checkpoints" / "best.pt", trainer, config)
-            if trainer.env_steps // interval > steps_before // interval:
-                save_checkpoint(run_dir / "checkpoints" / f"step_{trainer.env_steps}.pt", trainer, config)
-                prune_step_checkpoints(run_dir / "checkpoints", config["run"]["keep_checkpoints"])
-            line = progress_line(row, trainer, config["ppo"]["max_steps"])
-            if progress is not None:
-                progress.update(trainer.env_steps, line)
-            else:
-                echo(line)
-    except KeyboardInterrupt as stop:
-        trainer.interrupted = "SIGTERM" if isinstance(stop, Terminated) else "SIGINT"
-        echo(f"interrupted ({trainer.interrupted}): checkpoints/latest.pt holds round {trainer.updates}; "
-             "continue with --resume")
-    finally:
-        if main_thread:
-            signal.signal(signal.SIGTERM, previous_handler)
-        env.close()
-        metrics.close()
-    if make_plots_at_end and metrics.rows:
-        try:
-            from edubiped.rl.plots import make_plots
+    def __init__(self, config, rollout_threads=None):
+        check_multiskill(config)  # one line for a bad table or device, before the env is built
+        self.config = config
+        seed = config["run"]["seed"]
+        self.env = make_multiskill_env(config, seed=seed)
+        self.trainer = MultiSkillTrainer(self.env, config, seed=seed, rollout_threads=rollout_threads)
 
-            make_plots(run_dir)
-        except Exception as error:  # a plotting problem must not lose a finished training
-            echo(f"warning: plots not made ({error})")
-    return trainer
+    def curriculum_files(self):
+        return {name: f"curriculum_{name}.csv" for name in self.env.curricula}
 
+    def curriculum_columns(self):
+        return {f"{name}/lesson": float(np.mean(controller.lessons()))
+                for name, controller in self.env.curricula.items()}
 
-def progress_line(row, trainer, max_steps):
-    ret = "n/a" if math.isnan(row["mean_return"]) else f"{row['mean_return']:.2f}"
-    per_policy = "  ".join(f"{name} {row.get(name + '/learned_steps', 0)} steps" for name in trainer.names)
-    errors = "  ".join(f"{name} |v-v̂| {row[name + '/speed_error']:.2f}" for name in trainer.env.skills
-                       if not math.isnan(row[name + "/speed_error"]))
-    return (f"round {row['update']:4d}  steps {row['env_steps']:>9d}/{max_steps}  {row['steps_per_second']:6.0f} "
-            f"steps/s  return {ret}  switches {row['switches']}  falls {row['falls']}  {per_policy}  {errors}")
+    def save(self, path):
+        save_checkpoint(path, self.trainer, self.config)
+
+    def restore(self, path):
+        self.trainer.load_state_dict(load_checkpoint(path))
+
+    def start_from(self, sources, results_dir):
+        for name, path in initialize_policies(self.trainer, sources or (), results_dir).items():
+            yield f"initialised the {name} policy's weights and normaliser from {path}"
+
+    def progress_line(self, row):
+        trainer = self.trainer
+        per_policy = "  ".join(f"{name} {row.get(name + '/learned_steps', 0)} steps" for name in trainer.names)
+        errors = "  ".join(f"{name} |v-v̂| {row[name + '/speed_error']:.2f}" for name in trainer.env.skills
+                           if not math.isnan(row[name + "/speed_error"]))
+        return progress_line(row, self.config["ppo"]["max_steps"],
+                             f"  switches {row['switches']}  falls {row['falls']}  {per_policy}  {errors}")
 
 
 # ================================================================================================
@@ -665,7 +612,6 @@ def evaluate_switching(run_dir, episodes=10, seconds=60.0, interval=(2.0, 4.0), 
     decisions of |v̄ − v̂| (v̄: forward speed averaged over the last second, m/s); ``settle_seconds``,
     the mean time from a switch until |v̄ − v̂_new| < 0.1 m/s, over the switches that settled before
     the next switch or a fall, and ``settled_fraction``, their share."""
-    from edubiped.rl.training import load_run_config
 
     run_dir = Path(run_dir)
     config = load_run_config(run_dir)

@@ -296,18 +296,6 @@ def ppo_update(model, optimizer, batch, num_epoch=3, batch_size=2048, clip_epsil
     return stats
 
 
-def symmetry_maps(obs_dim, act_dim):
-    """The biped's mirror maps (``edubiped.rl.symmetry.SymmetryMaps``) for an env of these sizes, or a
-    ConfigError in one line if the env is not the biped (the toy env has no mirror image)."""
-    from edubiped.config import ConfigError
-    from edubiped.rl.symmetry import SymmetryMaps
-
-    try:
-        return SymmetryMaps.for_sizes(obs_dim, act_dim)
-    except ValueError as error:
-        raise ConfigError(str(error)) from None
-
-
 def scheduled_log_std(ppo, env_steps):
     """log σ of the exploration noise after ``env_steps`` env steps, or None where σ is learned.
 
@@ -471,7 +459,7 @@ class PPOTrainer:
     always run on a CPU copy of the model (small batches are faster on the CPU than over PCIe).
     """
 
-    def __init__(self, env, ppo, seed=0, device="cpu", rollout_threads=None):
+    def __init__(self, env, ppo, seed=0, device="cpu", rollout_threads=None, mirror=None):
         self.env = env
         # Rollout matrices are tiny (N × 512): a second thread helps little and competes with the env.
         self.rollout_threads = rollout_threads
@@ -496,9 +484,13 @@ class PPOTrainer:
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=ppo["learning_rate"], eps=ppo["adam_eps"])
         self.normalizer = RunningObsNormalizer(self.obs_dim, ppo["obs_clip"], ppo["normalize"])
         self.return_stats = RunningObsNormalizer(1, clip=10.0, enabled=ppo["normalize_reward"])
-        # The mirror-symmetry loss (Yu et al. 2018) needs the biped's mirror maps; off by default.
+        # The mirror-symmetry loss (Yu et al. 2018), off by default, needs the env's mirror maps, handed
+        # in as ``mirror``: ``mirror_observations(raw_obs)`` and ``action(device)`` -> (perm, sign) of Ψa
+        # (the biped's: ``edubiped.rl.symmetry.symmetry_maps``).
         self.symmetry_weight = float(ppo.get("symmetry_weight", 0.0))
-        self.symmetry = symmetry_maps(self.obs_dim, self.act_dim) if self.symmetry_weight > 0.0 else None
+        if self.symmetry_weight > 0.0 and mirror is None:
+            raise ValueError("ppo.symmetry_weight > 0 needs the env's mirror maps: PPOTrainer(..., mirror=...)")
+        self.symmetry = mirror if self.symmetry_weight > 0.0 else None
         obs, _ = env.reset(seed=seed)
         self.state = RolloutState(np.asarray(obs, dtype=np.float32), self.num_envs)
         self.env_steps = 0
@@ -674,8 +666,11 @@ class TrainedPolicy:
     (obs_dim,) or (N, obs_dim) to actions in [−1, 1]; ``metadata`` has ``skill``, ``obs_dim``, ...
     """
 
-    def __init__(self, model, normalizer, metadata, seed=0):
+    def __init__(self, model, normalizer, metadata, seed=0, fit_observation=None):
         self.model = model.eval()
+        # fit_observation(obs, obs_dim): an observation of another size made to fit (a policy trained
+        # without a part of the observation, e.g. the biped's gait clock), or None: sizes must match
+        self.fit_observation = fit_observation
         self.normalizer = normalizer
         self.metadata = dict(metadata)
         self.skill = self.metadata.get("skill")
@@ -686,10 +681,8 @@ class TrainedPolicy:
     @torch.no_grad()
     def act(self, obs, deterministic=True):
         obs = np.asarray(obs, dtype=np.float32)
-        if obs.shape[-1] != self.obs_dim:  # a biped policy without a gait clock in an env with one
-            from edubiped.envs.observations import fit_observation
-
-            obs = fit_observation(obs, self.obs_dim)
+        if obs.shape[-1] != self.obs_dim and self.fit_observation is not None:
+            obs = self.fit_observation(obs, self.obs_dim)
         single = obs.ndim == 1
         x = self.normalizer.normalize(torch.from_numpy(obs.reshape(-1, self.obs_dim)))
         action = self.model.actor_mean(x)

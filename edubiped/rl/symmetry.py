@@ -25,6 +25,7 @@ import numpy as np
 
 import physics
 from edubiped import biped
+from edubiped.config import ConfigError
 from edubiped.envs.observations import CLOCK_PART, CLOCK_SLICE, OBSERVATION_LAYOUT, OBSERVATION_SLICES
 
 MIRROR = np.diag([1.0, -1.0, 1.0])  # the reflection y -> -y
@@ -241,3 +242,12 @@ class SymmetryMaps:
     def action(self, device):
         """(perm, sign) of Ψa on ``device``, as ``ppo_update`` takes them."""
         return self.action_perm.to(device), self.action_sign.to(device)
+
+
+def symmetry_maps(obs_dim, act_dim):
+    """The biped's mirror maps (``edubiped.rl.symmetry.SymmetryMaps``) for an env of these sizes, or a
+    ConfigError in one line if the env is not the biped (the toy env has no mirror image)."""
+    try:
+        return SymmetryMaps.for_sizes(obs_dim, act_dim)
+    except ValueError as error:
+        raise ConfigError(str(error)) from None

@@ -15,13 +15,10 @@ Every file is written whole or not at all (``edubiped.files``), so a run in prog
 The CLI in ``edubiped/cli/train.py`` is a thin layer over the functions here, so tests and notebooks can call
 them directly.
 """
-import math
-import shutil
 import signal
 import threading
 from pathlib import Path
 
-import numba
 import numpy as np
 import torch
 
@@ -32,13 +29,12 @@ from edubiped.files import RESUME_HINT, atomic_write_text
 from edubiped.rl.checkpoints import (add_clock_inputs, check_compatible, check_network, find_checkpoint,
                                      load_checkpoint, load_policy, save_checkpoint)
 from edubiped.rl.events import EventMirror
-from edubiped.rl.metrics import MetricsLog
+from edubiped.rl.metrics import MetricsLog, progress_line
+from edubiped.rl.multiskill import MultiSkillRun, is_multiskill
 from edubiped.rl.ppo import PPOTrainer
-from edubiped.rl.runlock import LOCK_NAME
-
-
-class RunError(ValueError):
-    """A problem with a run folder (exists already, missing, ...), in one line."""
+from edubiped.rl.symmetry import symmetry_maps
+from edubiped.rl.runs import (RunError, Terminated, apply_threads, load_run_config, prune_step_checkpoints,
+                              raise_terminated)
 
 
 # -- environments --------------------------------------------------------------------------------
@@ -58,6 +54,12 @@ def _make_toy(num_agents, skill, env_config, seed):
 ENV_FACTORIES = {"biped": _make_biped, "toy": _make_toy}
 
 
+def check_device(config):
+    """A ConfigError in one line, before anything runs, where ``run.device`` names a device torch lacks."""
+    if config["run"]["device"] == "cuda" and not torch.cuda.is_available():
+        raise config_module.ConfigError("run.device = \"cuda\" but torch sees no CUDA device; use cpu")
+
+
 def make_env(config, seed=None, num_agents=None, assisted=True):
     """Build the vector env named by ``run.env`` from the ``[env]`` table; the biped with its
     Balance Assistant curriculum when ``[curriculum]`` is enabled and ``assisted`` (evaluation never is).
@@ -65,8 +67,7 @@ def make_env(config, seed=None, num_agents=None, assisted=True):
     ``skill`` and ``num_agents`` are passed as arguments, every other ``[env]`` key in ``config=``,
     where the env validates it (a ValueError listing the valid keys becomes a ConfigError here).
     """
-    if config["run"]["device"] == "cuda" and not torch.cuda.is_available():
-        raise config_module.ConfigError("run.device = \"cuda\" but torch sees no CUDA device; use cpu")
+    check_device(config)
     env_table = dict(config["env"])
     skill = env_table.pop("skill")
     agents = env_table.pop("num_agents")
@@ -94,75 +95,78 @@ def trainer_ppo(config):
     return ppo
 
 
-# -- training --------------------------------------------------------------------------------------
-def run_dir_path(results_dir, run_id):
-    """``results_dir/run_id``, for a run id that is a plain folder name."""
-    if not run_id or run_id in (".", "..") or "/" in run_id or "\\" in run_id:
-        raise RunError(f"--run-id {run_id!r} must be a plain folder name (no '/' or '..')")
-    return Path(results_dir) / run_id
+def make_trainer(config, env, rollout_threads=None):
+    """The ``PPOTrainer`` of a single-skill ``config`` on ``env``, with the biped's mirror maps where
+    ``ppo.symmetry_weight`` > 0 (a ConfigError in one line on an env that has none)."""
+    ppo = trainer_ppo(config)
+    obs_dim, act_dim = env.single_observation_space.shape[0], env.single_action_space.shape[0]
+    mirror = symmetry_maps(obs_dim, act_dim) if ppo.get("symmetry_weight", 0.0) > 0.0 else None
+    return PPOTrainer(env, ppo, seed=config["run"]["seed"], device=config["run"]["device"],
+                      rollout_threads=rollout_threads, mirror=mirror)
 
 
-def prepare_run_dir(results_dir, run_id, resume=False, force=False):
-    """Create (or, with force, empty) ``results_dir/run_id``; refuse to overwrite silently.
-    Call it holding the folder's ``RunLock`` (``edubiped.rl.runlock``), which --force keeps."""
-    run_dir = run_dir_path(results_dir, run_id)
-    # A folder counts as a run once training has written its config (the env was built fine).
-    exists = (run_dir / "config.toml").exists() or (run_dir / "metrics.csv").exists()
-    if resume:
-        if not (run_dir / "checkpoints" / "latest.pt").exists():
-            raise RunError(f"cannot resume: {run_dir} has no checkpoints/latest.pt")
-        return run_dir
-    if exists and not force:
-        raise RunError(f"run {str(run_dir)!r} already exists; use --resume to continue it or --force to overwrite it")
-    if exists or (force and run_dir.exists()):
-        for entry in run_dir.iterdir():  # everything but the lock this process holds
-            if entry.name == LOCK_NAME:
-                continue
-            if entry.is_dir():
-                shutil.rmtree(entry)
-            else:
-                entry.unlink()
-    (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
-    return run_dir
+# -- training: one loop for one skill or many ------------------------------------------------------
+class SingleSkillRun:
+    """What ``train_run`` needs of a run of one skill: the env, a ``PPOTrainer``, and how its
+    checkpoints, starting weights, curriculum columns and progress line look. A multi-skill run
+    (``multiskill.MultiSkillRun``) answers the same calls."""
+
+    def __init__(self, config, rollout_threads):
+        self.config, self.skill = config, config["env"]["skill"]
+        seed = config["run"]["seed"]
+        self.env = make_env(config, seed=seed)
+        self.trainer = make_trainer(config, self.env, rollout_threads)
+
+    def curriculum_files(self):
+        """{skill: the file its lesson changes go to} (none without a curriculum)."""
+        return {name: "curriculum.csv" for name in getattr(self.env, "curricula", {})}
+
+    def curriculum_columns(self):
+        controller = self.env.curriculum
+        return {"lesson": float(np.mean(controller.lessons())), "assist_scale": float(np.mean(controller.scales()))}
+
+    def save(self, path):
+        save_checkpoint(path, self.trainer, self.config, self.skill, self.config["run"]["env"])
+
+    def restore(self, path):
+        checkpoint = load_checkpoint(path)
+        check_compatible(checkpoint, self.trainer.obs_dim, self.trainer.act_dim, self.skill, path=str(path))
+        self.trainer.load_state_dict(checkpoint)
+
+    def start_from(self, sources, results_dir):
+        """Weights and normaliser from one run folder or ``.pt`` (``sources``: it, or a list of one);
+        yields a line to show."""
+        source = (sources[0] if sources else None) if isinstance(sources, (list, tuple)) else sources
+        if source is None:
+            return
+        trainer = self.trainer
+        path = find_checkpoint(source, "latest", results_dir)
+        # a policy trained without a gait clock may start a run with one
+        checkpoint = add_clock_inputs(load_checkpoint(path), trainer.obs_dim)
+        check_compatible(checkpoint, trainer.obs_dim, trainer.act_dim, self.skill, path=str(path))
+        check_network(checkpoint["model"], trainer.model, path, lambda layers, units: (
+            f"add --set ppo.num_layers={layers} --set ppo.hidden_units={units}"))
+        trainer.load_state_dict(checkpoint, weights_only=True)
+        yield f"initialised weights and normaliser from {path}"
+
+    def progress_line(self, row):
+        return progress_line(row, self.config["ppo"]["max_steps"])
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM (schedulers, ``docker stop``, cluster managers), handled exactly like Ctrl-C."""
-
-
-def _raise_terminated(signum, frame):
-    raise Terminated()
-
-
-#: Exit codes of an interrupted ``edubiped train`` (128 + the signal, the shell's convention).
-EXIT_CODES = {"SIGINT": 130, "SIGTERM": 143}
-
-
-def apply_threads(config):
-    """Set numba's and torch's threads for a run from ``run.threads`` and return the torch threads
-    to use while collecting rollouts. 0 keeps what is fastest alone (numba on every core, torch as
-    ``run.torch_threads`` for the update); N > 0 uses N for both, so that two runs side by side
-    need not fight over the cores (docs/performance.md measures both)."""
-    run = config["run"]
-    threads = run["threads"]
-    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS) if threads else numba.config.NUMBA_NUM_THREADS)
-    torch.set_num_threads(threads or run["torch_threads"])
-    return min(run["rollout_threads"], threads) if threads else run["rollout_threads"]
-
-
-def prune_step_checkpoints(checkpoint_dir, keep):
-    """Delete all but the newest ``keep`` ``step_<N>.pt`` files (``latest.pt`` and ``best.pt`` stay)."""
-    steps = sorted(Path(checkpoint_dir).glob("step_*.pt"), key=lambda path: int(path.stem.split("_")[1]))
-    for path in steps[:max(len(steps) - keep, 0)]:
-        path.unlink()
+def run_of(config, rollout_threads=None):
+    """The run a configuration asks for: ``multiskill.MultiSkillRun`` where it has a ``[multiskill]``
+    table, else a ``SingleSkillRun``."""
+    return (MultiSkillRun if is_multiskill(config) else SingleSkillRun)(config, rollout_threads)
 
 
 def train_run(config, run_dir, resume=False, initialize_from=None, echo=print, make_plots_at_end=True,
               stop_after_updates=None, stop_at_env_steps=None, progress=None):
-    """Train with a resolved ``config`` into ``run_dir``; returns the trainer.
+    """Train with a resolved ``config`` into ``run_dir``, one skill or many (a ``[multiskill]``
+    table: one policy per skill); returns the trainer (``PPOTrainer`` or ``MultiSkillTrainer``).
 
     ``resume``: continue from ``checkpoints/latest.pt`` (the config must be the run's own).
-    ``initialize_from``: a run folder or ``.pt`` whose weights and normaliser start this run.
+    ``initialize_from``: a run folder or ``.pt`` whose weights and normaliser start this run; for a
+    multi-skill run a list of ``POLICY=RUN``.
     ``stop_after_updates``: stop early after this many updates in this call (for tests).
     ``stop_at_env_steps``: stop once this many env steps are done (an experiment's evaluation point).
     ``progress``: an ``edubiped.progress.Progress``; each update's line goes to it (with the ETA)
@@ -170,53 +174,40 @@ def train_run(config, run_dir, resume=False, initialize_from=None, echo=print, m
     Ctrl-C or SIGTERM stops cleanly: the update under way is dropped, ``latest.pt`` holds the last
     completed one, and ``trainer.interrupted`` says which signal ("SIGINT", "SIGTERM"; else None).
     A file that cannot be written (a full disk) raises ``edubiped.files.WriteError`` in one line,
-    with every checkpoint written before intact.
+    with every checkpoint written before intact. A non-finite loss stops that update before its
+    optimiser step and says so in one line; the last good weights are kept.
     """
     run_dir = Path(run_dir)
     (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
     rollout_threads = apply_threads(config)
-    env_name = config["run"]["env"]
-    skill = config["env"]["skill"]
-    seed = config["run"]["seed"]
-    env = make_env(config, seed=seed)
-    trainer = PPOTrainer(env, trainer_ppo(config), seed=seed, device=config["run"]["device"],
-                         rollout_threads=rollout_threads)
+    check_device(config)
+    run = run_of(config, rollout_threads)
+    env, trainer = run.env, run.trainer
     trainer.interrupted = None
     latest = run_dir / "checkpoints" / "latest.pt"
     metrics = MetricsLog(run_dir / "metrics.csv")
-    monitor = None
-    if getattr(env, "curriculum", None) is not None:
-        monitor = CurriculumMonitor(run_dir / "curriculum.csv", env.curriculum.curriculum,
-                                    write_text=lambda path, text: atomic_write_text(path, text, RESUME_HINT))
+    monitors = {name: CurriculumMonitor(run_dir / file, env.curricula[name].curriculum,
+                                        write_text=lambda path, text: atomic_write_text(path, text, RESUME_HINT))
+                for name, file in run.curriculum_files().items()}
     if resume:
-        checkpoint = load_checkpoint(latest)
-        check_compatible(checkpoint, trainer.obs_dim, trainer.act_dim, skill, path=str(latest))
-        trainer.load_state_dict(checkpoint)
+        run.restore(latest)
         metrics.load(keep_up_to_update=trainer.updates)
         metrics.write()
-        if monitor is not None:
+        for monitor in monitors.values():
             monitor.load(up_to_env_step=env.total_steps)
         echo(f"resuming {run_dir.name} at update {trainer.updates}, {trainer.env_steps} env steps")
     else:
         config_module.write_toml(config, run_dir / "config.toml")
-        if initialize_from is not None:
-            path = find_checkpoint(initialize_from, "latest", run_dir.parent)
-            # a policy trained without a gait clock may start a run with one
-            checkpoint = add_clock_inputs(load_checkpoint(path), trainer.obs_dim)
-            check_compatible(checkpoint, trainer.obs_dim, trainer.act_dim, skill, path=str(path))
-            check_network(checkpoint["model"], trainer.model, path, lambda layers, units: (
-                f"add --set ppo.num_layers={layers} --set ppo.hidden_units={units}"))
-            trainer.load_state_dict(checkpoint, weights_only=True)
-            echo(f"initialised weights and normaliser from {path}")
-
-    def save(path):
-        save_checkpoint(path, trainer, config, skill, env_name)
+        for line in run.start_from(initialize_from, run_dir.parent):
+            echo(line)
+        for name, monitor in monitors.items():  # the file exists from the start: the first lesson at step 0
+            monitor.start(name)
 
     interval = config["run"]["checkpoint_interval"]
     saved_update = logged_update = trainer.updates
     updates_this_call = 0
     main_thread = threading.current_thread() is threading.main_thread()  # signals reach only the main thread
-    previous_handler = signal.signal(signal.SIGTERM, _raise_terminated) if main_thread else None
+    previous_handler = signal.signal(signal.SIGTERM, raise_terminated) if main_thread else None
     metrics.mirror = EventMirror(run_dir, after_step=trainer.env_steps if resume else None, echo=echo)
     if progress is not None:
         goal = config["ppo"]["max_steps"]
@@ -230,28 +221,27 @@ def train_run(config, run_dir, resume=False, initialize_from=None, echo=print, m
             steps_before = trainer.env_steps
             row = trainer.train_one_update()
             updates_this_call += 1
-            if monitor is not None:  # the curriculum: lesson changes to curriculum.csv, the state in metrics
+            if monitors:  # the curriculum: lesson changes to its file, the state in metrics
                 for change in env.pop_curriculum_changes():
-                    monitor.record(change["env_step"], skill, change)
-                row["lesson"] = float(np.mean(env.curriculum.lessons()))
-                row["assist_scale"] = float(np.mean(env.curriculum.scales()))
+                    monitors[change["skill"]].record(change["env_step"], change["skill"], change)
+                row.update(run.curriculum_columns())
             row["wall_seconds"] = (metrics.rows[-1]["wall_seconds"] if metrics.rows else 0.0) + \
                 row["rollout_seconds"] + row["update_seconds"]
-            if row["nan_stopped"]:
+            if any(row[key] for key in row if key.endswith("nan_stopped")):
                 echo(f"warning: non-finite loss at update {trainer.updates}; update stopped, last good weights kept")
             improved = row["episodes"] > 0 and row["mean_return"] > trainer.best_return
             if improved:
                 trainer.best_return = row["mean_return"]
             metrics.append(row)  # first the row, then the checkpoint: rows beyond it are dropped on resume
             logged_update = trainer.updates
-            save(latest)
+            run.save(latest)
             saved_update = trainer.updates
             if improved:
-                save(run_dir / "checkpoints" / "best.pt")
+                run.save(run_dir / "checkpoints" / "best.pt")
             if trainer.env_steps // interval > steps_before // interval:
-                save(run_dir / "checkpoints" / f"step_{trainer.env_steps}.pt")
+                run.save(run_dir / "checkpoints" / f"step_{trainer.env_steps}.pt")
                 prune_step_checkpoints(run_dir / "checkpoints", config["run"]["keep_checkpoints"])
-            line = progress_line(row, config["ppo"]["max_steps"])
+            line = run.progress_line(row)
             if progress is not None:
                 progress.update(trainer.env_steps, line)
             else:
@@ -261,7 +251,7 @@ def train_run(config, run_dir, resume=False, initialize_from=None, echo=print, m
         if saved_update != trainer.updates:  # interrupted between the update and its save
             if logged_update != trainer.updates:
                 metrics.append(row)
-            save(latest)
+            run.save(latest)
         echo(f"interrupted ({trainer.interrupted}): checkpoints/latest.pt holds update {trainer.updates} "
              f"({trainer.env_steps} env steps); continue with --resume")
     finally:
@@ -279,31 +269,16 @@ def train_run(config, run_dir, resume=False, initialize_from=None, echo=print, m
     return trainer
 
 
-def progress_line(row, max_steps):
-    ret = "   n/a" if math.isnan(row["mean_return"]) else f"{row['mean_return']:8.2f}"
-    length = "n/a" if math.isnan(row["mean_length"]) else f"{row['mean_length']:.0f}"
-    assist = f"  lesson {row['lesson']:.1f} assist {row['assist_scale']:.2f}" if "lesson" in row else ""
-    return (f"update {row['update']:4d}  steps {row['env_steps']:>9d}/{max_steps}  "
-            f"{row['steps_per_second']:6.0f} steps/s  return {ret}  length {length}{assist}  "
-            f"kl {row['approx_kl']:.4f}  clip {row['clip_fraction']:.3f}  ev {row['explained_variance']:.2f}")
-
-
 # -- evaluation ------------------------------------------------------------------------------------
-def load_run_config(run_dir):
-    path = Path(run_dir) / "config.toml"
-    if not path.exists():
-        raise RunError(f"{run_dir} has no config.toml: is it a run folder?")
-    return config_module.load_config(path)
-
-
 def evaluate_run(run_dir, episodes=10, seed=1, checkpoint="latest", num_agents=None, deterministic=True,
                  progress=None):
     """Run the policy for ``episodes`` episodes; return a dict of means (NaN where the env lacks a key).
     ``progress`` (an ``edubiped.progress.Progress``) is told of every episode that ends.
 
-    Forward speed is the mean of ``info["pelvis_velocity"][:, 0]`` over all steps; distance per episode
-    is Σ v_x·dt using the env's ``control_dt`` (or ``dt``) if it has one; falls count episodes that
-    ended with ``info["fell"]``. ``gait``: the gait figures of the biped's episodes
+    Distance per episode is Σ v_x·dt, the pelvis's displacement along +x (the target's direction),
+    using the env's ``control_dt`` (or ``dt``) if it has one; forward speed is, as everywhere
+    (``edubiped.rl.evaluation``), that displacement over the time alive, averaged over episodes; falls
+    count episodes that ended with ``info["fell"]``. ``gait``: the gait figures of the biped's episodes
     (``edubiped.biped.gait``: pelvis height, flight, strides per second, phase, symmetry, effort).
     """
     run_dir = Path(run_dir)
@@ -361,7 +336,8 @@ def evaluate_run(run_dir, episodes=10, seed=1, checkpoint="latest", num_agents=N
         "mean_return": float(np.mean(returns[:k])) if k else float("nan"),
         "mean_episode_length": float(np.mean(lengths[:k])) if k else float("nan"),
         "falls": int(sum(fell_flags[:k])),
-        "mean_forward_speed": speed_sum / step_count if has_speed else float("nan"),
+        "mean_forward_speed": float(np.mean([d / (length * dt) for d, length in zip(distances[:k], lengths[:k])]))
+        if has_speed and dt is not None and k else float("nan"),
         "mean_distance": float(np.mean(distances[:k])) if k else float("nan"),
         "reward_terms": {name: total / step_count for name, total in term_sums.items()},
         "gait": gait.figures() if gait is not None else {},
