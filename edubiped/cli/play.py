@@ -5,8 +5,6 @@ pyvista or a machine without off-screen OpenGL is reported in one line, never as
 """
 import click
 
-MULTISKILL_SHIPPED = ("stand", "walk")  # the shipped multi-skill biped: both policies, in the skill keys' order
-
 PLAY_HELP = """Watch a policy walk, live or recorded to a video.
 
 RUN is a run folder, run id or checkpoint .pt. Without RUN: the shipped multi-skill biped where
@@ -30,128 +28,6 @@ def _play_help():
     from edubiped.render.player import DEFAULT_SCHEDULE_SECONDS, DEFAULT_SPEED_SCHEDULE
 
     return PLAY_HELP.format(keys=key_table_text(), schedule=DEFAULT_SPEED_SCHEDULE, seconds=DEFAULT_SCHEDULE_SECONDS)
-
-
-class ZeroPolicy:
-    """Always the zero action: every joint at the middle of its target range."""
-
-    def __init__(self, action_space):
-        self.action_shape = action_space.shape
-        self.metadata = {}
-
-    def act(self, obs, deterministic=True):
-        import numpy as np
-
-        return np.zeros(self.action_shape, dtype=np.float32)
-
-
-def _load_policy(run):
-    from edubiped.rl.checkpoints import load_policy
-
-    return load_policy(run)
-
-
-def _env_factory(skill, policy_metadata, assist=False):
-    """make_env(render_mode) for BipedEnv, with the [env] table the policy was trained with; with
-    ``assist``, the Balance Assistant at its first lesson (full help), its forces drawn as arrows."""
-    from curriculum import Curriculum
-    from edubiped.envs import BipedEnv
-
-    config = policy_metadata.get("config") or {}
-    env_table = dict(config.get("env", {}))
-    env_table.pop("skill", None)
-    env_table.pop("num_agents", None)  # play drives one agent
-    curriculum = Curriculum(dict(config.get("curriculum", {}), enabled=True)) if assist else None
-
-    extra = {"curriculum": curriculum} if assist else {}
-
-    def make_env(render_mode):
-        return BipedEnv(skill=skill, config=env_table or None, render_mode=render_mode, **extra)
-
-    return make_env
-
-
-def _shipped_multiskill():
-    """{skill: TrainedPolicy} of the shipped stand and walk policies, or None unless both ship."""
-    from edubiped.rl.checkpoints import shipped_policy_path
-
-    paths = {skill: shipped_policy_path(skill) for skill in MULTISKILL_SHIPPED}
-    if any(path is None for path in paths.values()):
-        return None
-    return {skill: _load_policy(str(path)) for skill, path in paths.items()}
-
-
-def _load_multiskill(run):
-    """{skill: TrainedPolicy} of a multi-skill run (``edubiped.rl.multiskill``), or None when RUN is
-    a single-skill run or checkpoint; CheckpointError in one line when there is nothing at RUN."""
-    from edubiped.rl import multiskill
-    from edubiped.rl.checkpoints import CheckpointError, find_checkpoint
-
-    path = find_checkpoint(run)
-    try:
-        multiskill.load_checkpoint(path)
-    except CheckpointError:
-        return None  # not a multi-skill checkpoint: load_policy says what it is
-    return multiskill.load_skill_policies(path)
-
-
-def _episode_steps_for(env_table, seconds):
-    """At least the decisions of ``seconds`` (so a recording is not cut by the episode's end)."""
-    import math
-
-    from edubiped.envs.config import resolve_config
-
-    resolved = resolve_config("walk", {k: v for k, v in env_table.items() if k in ("physics_dt", "decision_period",
-                                                                                    "episode_steps")})
-    needed = math.ceil(seconds / (resolved["physics_dt"] * resolved["decision_period"])) + 1
-    return max(int(resolved["episode_steps"]), needed)
-
-
-def _multiskill_env_factory(policies, start_skill, assist=False, seconds=None):
-    """make_env(render_mode) for the biped with every skill of ``policies`` driven by the player's
-    speed axis (``edubiped.envs.player_env.PlayerSkillEnv``): a multi-skill run's env (its skills,
-    [env] table, curricula with ``assist`` and timed switches), or for the shipped policies the
-    walk policy's [env] table with skills stand and walk."""
-    from edubiped.envs.player_env import PlayerSkillEnv
-    from edubiped.rl import multiskill
-
-    # the env of the policy with a gait clock, if one has: one without reads the observation
-    # without the clock (edubiped.envs.observations.fit_observation)
-    configs = [policy.metadata.get("config") or {} for policy in policies.values()]
-    config = max(configs, key=lambda each: float((each.get("env") or {}).get("gait_period", 0.0)))
-    if multiskill.is_multiskill(config):
-        table = config["multiskill"]
-        episode_steps = _episode_steps_for(config["env"], seconds) if seconds else None
-
-        def make_env(render_mode):
-            vec = multiskill.make_multiskill_env(config, num_agents=1, assisted=assist, episode_steps=episode_steps)
-            env = PlayerSkillEnv(vec, table["switch_at"], table["switch_timeout"])
-            if start_skill in env.skills:  # the run's schedule starts in its first skill; the player in this one
-                env.set_skill(start_skill)
-            return env
-
-        return make_env
-
-    from curriculum import Curriculum
-    from edubiped.config import load_config
-    from edubiped.envs import BipedVecEnv
-    from edubiped.envs.skills import PER_SKILL_ENV_KEYS, SKILL_TABLE
-
-    shared = ("skill", "num_agents") + PER_SKILL_ENV_KEYS  # each skill keeps its own reward and target
-    env_table = {key: value for key, value in config.get("env", {}).items() if key not in shared}
-    if seconds:
-        env_table["episode_steps"] = _episode_steps_for(env_table, seconds)
-    skills = tuple(policies)
-
-    def make_env(render_mode):
-        curricula = None
-        if assist:  # each skill's Balance Assistant at its first lesson, as make_multiskill_env builds them
-            curricula = {name: Curriculum(dict(load_config(SKILL_TABLE[name].curriculum)["curriculum"], enabled=True))
-                         for name in skills}
-        return PlayerSkillEnv(BipedVecEnv(1, skill=start_skill, skills=skills, config=env_table,
-                                          autoreset=False, curriculum=curricula))
-
-    return make_env
 
 
 def _parse_speeds(text):
@@ -186,7 +62,7 @@ def register(main, bench):
                        "(0 = stand). Default when recording the multi-skill biped: walk, stand, walk again.")
     def play_command(run, skill, speed, episodes, deterministic, record, headless, seconds, size, assist, speeds):
         from edubiped.render.headless import RenderUnavailable
-        from edubiped.render.player import DEFAULT_SCHEDULE_SECONDS, DEFAULT_SPEED_SCHEDULE
+        from edubiped.render.player import DEFAULT_SPEED_SCHEDULE
         from edubiped.render.recorder import check_video_path
 
         if headless and record is None:
@@ -205,70 +81,20 @@ def register(main, bench):
             raise click.UsageError("--speed and --speeds both set the target speed: give one of them")
 
         from edubiped.config import ConfigError
+        from edubiped.playing import UnknownSkill, choose
         from edubiped.rl.checkpoints import CheckpointError
 
         try:
-            if run is None:
-                policies = _shipped_multiskill() if skill is None else None  # --skill: that skill's alone
-                if policies is not None:
-                    click.echo("playing the shipped multi-skill biped (stand.pt and walk.pt): "
-                               "Up/Down start and stop it")
-            else:
-                policies = _load_multiskill(run)
-        except CheckpointError as error:
+            playable = choose(run, skill, assist, seconds, recording=record is not None,
+                              scripted=schedule is not None or speed is not None)
+        except UnknownSkill as error:
+            raise click.BadParameter(str(error), param_hint="--skill") from None
+        except (ConfigError, CheckpointError, ValueError) as error:
             raise click.ClickException(str(error)) from None
-
-        if policies is not None:
-            skill = skill or ("walk" if "walk" in policies else next(iter(policies)))
-            if skill not in policies:
-                raise click.BadParameter(f"{skill!r} is not a skill of {run}; its skills: {', '.join(policies)}",
-                                         param_hint="--skill")
-            if record is not None and schedule is None and speed is None:
-                schedule = _parse_speeds(DEFAULT_SPEED_SCHEDULE)
-                seconds = DEFAULT_SCHEDULE_SECONDS if seconds is None else seconds
-            if record is not None and seconds is None:
-                seconds = 10.0
-            policy = policies[skill]
-            make_env = _multiskill_env_factory(policies, skill, assist, seconds)
-        else:
-            if record is not None and seconds is None:
-                seconds = 10.0
-            if run is None:
-                from edubiped.rl.checkpoints import shipped_policy_path
-
-                shipped = shipped_policy_path(skill or "walk")
-                if shipped is not None:
-                    run = str(shipped)
-                    click.echo(f"playing the shipped {skill or 'walk'} policy ({shipped.name})")
-            try:
-                policy = _load_policy(run) if run else None
-            except CheckpointError as error:
-                raise click.ClickException(str(error)) from None
-            metadata = getattr(policy, "metadata", {}) if policy is not None else {}
-            skill = skill or metadata.get("skill") or "walk"
-            make_env = _env_factory(skill, metadata, assist)
-        try:
-            probe_env = make_env(None)
-        except (ConfigError, ValueError) as error:
-            raise click.ClickException(str(error)) from None
-        if policy is None:
-            policy = ZeroPolicy(probe_env.action_space)
-        import numpy as np
-
-        from edubiped.envs.observations import fit_observation
-
-        for name, each in (policies or {skill: policy}).items():
-            metadata = getattr(each, "metadata", {})
-            try:
-                if "obs_dim" in metadata:
-                    fit_observation(np.zeros(probe_env.observation_space.shape, np.float32), metadata["obs_dim"])
-            except ValueError:
-                raise click.ClickException(
-                    f"{run or 'the shipped ' + name + ' policy'} expects observations of size {metadata['obs_dim']}, "
-                    f"but the {name} env gives {probe_env.observation_space.shape[0]}: it was trained on another "
-                    f"version of the env") from None
-        if hasattr(probe_env, "close"):
-            probe_env.close()
+        for note in playable.notes:
+            click.echo(note)
+        if playable.default_schedule:
+            schedule = _parse_speeds(DEFAULT_SPEED_SCHEDULE)
 
         from edubiped.render.player import play
 
@@ -278,9 +104,9 @@ def register(main, bench):
                        f"return {summary['return']:.1f}{switches}")
 
         try:
-            play(make_env, policy, episodes=episodes, seconds=seconds, record=record,
-                 deterministic=deterministic, skill=skill, speed=speed, window_size=(width, height),
-                 on_episode_end=report, policies_by_skill=policies, speed_schedule=schedule)
+            play(playable.make_env, playable.policy, episodes=episodes, seconds=playable.seconds, record=record,
+                 deterministic=deterministic, skill=playable.skill, speed=speed, window_size=(width, height),
+                 on_episode_end=report, policies_by_skill=playable.policies, speed_schedule=schedule)
         except RenderUnavailable as error:
             raise click.ClickException(str(error)) from None
         if record is not None:
