@@ -9,12 +9,15 @@ strict: true
 # docs/README.md (the one course order), then the exercises (docs/examples/) and the example scripts.
 hooks:
   - mkdocs_hooks.py
-# offline: the built site works from site/index.html in a browser, without a server (search included)
+# offline: the built site works from site/index.html in a browser, without a server and without a network:
+# search (the offline plugin), the theme's fonts (font: false, the system's: no Google Fonts) and the
+# equations (MathJax is copied into the site by mkdocs_hooks.py; tests/test_site_offline.py checks it all)
 plugins:
   - search
   - offline
 theme:
   name: material
+  font: false
   features:
     - navigation.footer
     - navigation.top
@@ -34,9 +37,14 @@ markdown_extensions:
   - pymdownx.highlight
   - pymdownx.arithmatex:
       generic: true
+extra:
+  # the offline plugin's Web Worker shim (search from file://), here rather than its CDN (the plugin
+  # adds none when a polyfill's path names iframe-worker): the file is docs/javascripts/iframe-worker/
+  polyfills:
+    - javascripts/iframe-worker/shim.js
 extra_javascript:
   - javascripts/mathjax.js
-  - https://unpkg.com/mathjax@3/es5/tex-mml-chtml.js
+  - javascripts/mathjax/tex-mml-chtml.js  # copied in by mkdocs_hooks.py (MathJax 3, from the docs extra)
 validation:
   nav:
     omitted_files: warn

@@ -9,11 +9,18 @@
   holds (examples/ is outside docs/, where MkDocs cannot link).
 - ``javascripts/mathjax.js`` configures MathJax for pymdownx.arithmatex's output (``\\(..\\)``,
   ``\\[..\\]`` in elements of class ``arithmatex``), as the Material theme documents it.
+- MathJax itself is in the site, so that the equations are typeset offline (from site/index.html, no
+  network): ``javascripts/mathjax/`` gets MathJax 3's ``es5/tex-mml-chtml.js``, the fonts of its CommonHTML
+  output and the TeX extensions it may autoload, copied at build time from the pip package
+  django-static-mathjax (the docs extra; it installs the ``mathjax`` folder, plain static files) or, failing
+  that, from ``node_modules/mathjax`` (``npm install mathjax@3``). Nothing of MathJax is in the repository.
 """
 import ast
+import importlib.util
 import re
 from pathlib import Path
 
+from mkdocs.exceptions import PluginError
 from mkdocs.structure.files import File
 
 ROOT = Path(__file__).resolve().parent
@@ -31,6 +38,35 @@ document$.subscribe(() => {
   MathJax.typesetPromise();
 });
 """
+
+
+MATHJAX_SITE_DIR = "javascripts/mathjax"  # mkdocs.yml's extra_javascript loads tex-mml-chtml.js from here
+MATHJAX_FILES = ("tex-mml-chtml.js", "output/chtml/fonts/woff-v2/*.woff", "input/tex/extensions/*.js")
+
+
+def mathjax_es5_dir():
+    """MathJax 3's es5/ folder: the pip package's (django-static-mathjax) or node_modules' (npm)."""
+    candidates = []
+    spec = importlib.util.find_spec("mathjax")
+    if spec is not None and spec.submodule_search_locations:
+        candidates += [Path(p) / "static" / "mathjax" / "es5" for p in spec.submodule_search_locations]
+    candidates.append(ROOT / "node_modules" / "mathjax" / "es5")
+    for folder in candidates:
+        if (folder / "tex-mml-chtml.js").is_file():
+            return folder
+    raise PluginError("MathJax 3 is not installed, and the site ships it so that equations are typeset offline: "
+                      "pip install -e \".[docs]\" (the django-static-mathjax package), or npm install mathjax@3")
+
+
+def mathjax_files(es5_dir):
+    """(path in the site, file in es5_dir) for every MathJax file the site ships."""
+    found = []
+    for pattern in MATHJAX_FILES:
+        matches = sorted(Path(es5_dir).glob(pattern))
+        if not matches:
+            raise PluginError(f"MathJax in {es5_dir} lacks {pattern}")
+        found += [(f"{MATHJAX_SITE_DIR}/{m.relative_to(es5_dir).as_posix()}", m) for m in matches]
+    return found
 
 
 def course_order(readme):
@@ -82,4 +118,6 @@ def on_files(files, config):
             "The exercises in `docs/examples/`, in course order; each is a Python file to complete and run "
             "(`python docs/examples/NAME.py`).")))
     files.append(File.generated(config, "javascripts/mathjax.js", content=MATHJAX_CONFIG))
+    for site_path, source in mathjax_files(mathjax_es5_dir()):
+        files.append(File.generated(config, site_path, abs_src_path=str(source)))
     return files

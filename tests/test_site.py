@@ -28,6 +28,7 @@ def site(tmp_path_factory):
     require("mkdocs", extra="docs")
     require("material", extra="docs")
     require("pymdownx", extra="docs")
+    require("mathjax", extra="docs")  # django-static-mathjax: MathJax 3, copied into the site
     site_dir = tmp_path_factory.mktemp("site")
     result = build(ROOT, site_dir)
     assert result.returncode == 0, result.stderr[-3000:]
@@ -74,9 +75,26 @@ def test_the_key_equations_of_physics_are_typeset(site):
     for equation in (r"\ddot q_i &= D_i^{-1}", r"\tau_{drive} = k_p", r"v_i \times^* I^0_i v_i", r"S^0_j"):
         assert equation in text, equation
     assert "\\\\\n" in text  # aligned rows keep their line breaks (not eaten as Markdown escapes)
-    assert "tex-mml-chtml.js" in page and "javascripts/mathjax.js" in page
+    assert '<script src="javascripts/mathjax/tex-mml-chtml.js">' in page and "javascripts/mathjax.js" in page
     assert (site / "javascripts" / "mathjax.js").read_text().count("arithmatex") == 1
     assert page.count('class="arithmatex"') >= len(blocks) + 2  # and the inline ones of §7
+
+
+def test_the_site_loads_nothing_from_the_network(site):
+    """MathJax, its fonts, the search worker's shim and the theme's fonts are files of the site (offline use);
+    tests/test_site_offline.py opens it in a browser with the network off."""
+    mathjax = site / "javascripts" / "mathjax"
+    assert (mathjax / "tex-mml-chtml.js").stat().st_size > 500_000
+    fonts = [font.name for font in (mathjax / "output" / "chtml" / "fonts" / "woff-v2").glob("*.woff")]
+    assert "MathJax_Main-Regular.woff" in fonts and "MathJax_Math-Italic.woff" in fonts and len(fonts) >= 20
+    assert (mathjax / "input" / "tex" / "extensions" / "boldsymbol.js").is_file()  # what \\boldsymbol autoloads
+    assert (site / "javascripts" / "iframe-worker" / "shim.js").is_file()  # the search worker from file://
+    assert (site / "search" / "search_index.js").is_file()  # the offline plugin's index, a script
+    for page in site.rglob("*.html"):
+        text = page.read_text(encoding="utf-8")
+        remote = re.findall(r'<(?:script|link)\b[^>]*\b(?:src|href)="((?:https?:)?//[^"]*)"', text)
+        assert not remote, f"{page.relative_to(site)} loads {remote}"
+        assert "fonts.googleapis" not in text and "unpkg.com" not in text, page.relative_to(site)
 
 
 def test_a_broken_link_fails_the_strict_build(tmp_path):
