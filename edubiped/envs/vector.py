@@ -18,9 +18,9 @@ import numba
 import numpy as np
 
 import physics
-from curriculum import BalanceAssistant, GlobalCurriculumController
 from edubiped import biped
 from edubiped.envs import rewards
+from edubiped.envs.assistance import Assistance
 from edubiped.envs.config import resolve_config
 from edubiped.envs.kernels import (
     DecisionOutput, DecisionRules, begin_decision_kernel, finish_agents_kernel, finish_agents_parallel_kernel,
@@ -116,22 +116,8 @@ class BipedVecEnv:
         self._skill_shares = np.zeros((n, len(self.skills), 4))
         self._last_x = np.zeros(n)  # pelvis x at the last decision, for the distance of one decision
         self.total_steps = 0  # env steps taken, all agents together
-        # The Balance Assistant curriculum (``curriculum`` package), when one is given and enabled.
-        self.curriculum = self.assistant = None  # those of the starting skill (with one skill: the only ones)
-        self.curricula, self.assistants = {}, {}  # skill -> its controller, its assistant
-        self.curriculum_changes = []  # lesson changes not yet collected, each tagged with its env_step
-        tables = curriculum if isinstance(curriculum, dict) else {name: curriculum for name in self.skills}
-        unknown = sorted(set(tables) - set(self.skills))
-        if unknown:
-            raise ValueError(f"curriculum for {unknown}, which this env's skills {list(self.skills)} do not include")
-        for name in self.skills:
-            table = tables.get(name)
-            if table is not None and table.enabled:
-                self.curricula[name] = GlobalCurriculumController(table, n, name)
-                self.assistants[name] = BalanceAssistant(self.model, self.scene, table, body=int(self._pelvis))
-        if self.curricula:
-            first = self.skill if self.skill in self.curricula else next(iter(self.curricula))
-            self.curriculum, self.assistant = self.curricula[first], self.assistants[first]
+        # The Balance Assistant curriculum of each skill (``curriculum`` package, envs/assistance.py)
+        self.assistance = Assistance(curriculum, self.skills, self.skill, self.model, self.scene, n, self._pelvis)
 
     @property
     def config(self):
@@ -223,8 +209,7 @@ class BipedVecEnv:
             "env": {name: getattr(self, name).copy() for name in self._STATE_ARRAYS},
             "rng": [rng.bit_generator.state for rng in self._rngs],
             "total_steps": self.total_steps,
-            "curriculum": self.curriculum.state_dict() if self.curriculum is not None else None,
-            "curricula": {name: controller.state_dict() for name, controller in self.curricula.items()},
+            **self.assistance.state_dict(),
         }
 
     def set_state(self, state):
@@ -236,11 +221,7 @@ class BipedVecEnv:
         for rng, rng_state in zip(self._rngs, state["rng"]):
             rng.bit_generator.state = rng_state
         self.total_steps = int(state.get("total_steps", 0))
-        if self.curriculum is not None and state.get("curriculum") is not None:
-            self.curriculum.load_state_dict(state["curriculum"])
-        for name, controller_state in (state.get("curricula") or {}).items():
-            if name in self.curricula:
-                self.curricula[name].load_state_dict(controller_state)
+        self.assistance.load_state_dict(state)
 
     def _restart(self, agents):
         """Start a new episode for ``agents`` (an index array) and observe them: the ready stance
@@ -299,12 +280,9 @@ class BipedVecEnv:
         if self._compiled(begin_decision_kernel, actions, self._rules_fields, self._actions, scene.drive_target,
                           self._push_left, self._next_push, scene.external_force, self._push_due):
             self._start_random_pushes()
-        if self.assistant is not None:  # the servo's targets and gains; the physics applies them every sub-step
-            if len(self.skills) == 1:
-                self._assist_in_force = self.curriculum.scales(self._steps * self.control_dt)
-                self.assistant.set_forces(self._assist_in_force, self._target)
-            else:
-                self._assist_by_skill()
+        assistance = self.assistance
+        if assistance.enabled:  # the servo's targets and gains; the physics applies them every sub-step
+            assistance.apply(self._steps * self.control_dt, self._target, self.agent_skill, self._since_switch())
         physics.step(self.model, scene, config["physics_dt"], config["decision_period"])
         self.total_steps += self.num_envs
         agents_args = (self._tree_fields, self._rules_fields, self._out_fields, scene.q, scene.v, scene.status,
@@ -320,9 +298,12 @@ class BipedVecEnv:
             self._compiled(finish_agents_parallel_kernel, min(threads, self.num_envs), *agents_args)
         n_done = self._compiled(reward_kernel, self._rules_fields, self._out_fields, self._actions, self._target,
                                 self._pose, self._return, self.agent_skill)
-        help_cost = self._charge_help() if self.curriculum is not None else None
-        if len(self.curricula) and len(self.skills) > 1:
-            self._add_skill_shares()
+        help_cost = assistance.charge(out.reward, self._return, self.agent_skill) if assistance.enabled else None
+        if assistance.enabled and len(self.skills) > 1:
+            x = self._pose[:, POSE.pelvis_position]
+            assistance.add_decision(self._skill_shares, self.agent_skill, self.control_dt, x - self._last_x,
+                                    out.reward, self._target)
+            self._last_x[:] = x
         terminated, truncated, done = out.fell.copy(), out.truncated.copy(), out.done.copy()
         info = self._info(out.fell.copy(), out.unstable.copy(),
                           dict(zip(self._reward_terms, out.weighted_terms.copy())), out.time.copy())
@@ -330,117 +311,37 @@ class BipedVecEnv:
             info["reward_terms"]["help"] = -help_cost
         info["episode"] = {"r": self._return.copy(), "l": self._steps.copy()}
         info["_episode"] = done
-        if self.curriculum is not None:
+        if assistance.enabled:
             info["assist_scale"] = self.assist_scales().copy()
-            info["assist_wrench"] = self.assistant.applied.copy()
+            info["assist_wrench"] = assistance.assistant.applied.copy()
             if n_done:
-                self._curriculum_episodes_ended(np.flatnonzero(done))
+                x = self._pose[:, POSE.pelvis_position]
+                assistance.episodes_ended(np.flatnonzero(done), self.total_steps, self._steps * self.control_dt,
+                                          x - self._start_x, self._return, self._target, self._skill_shares)
         if self.autoreset and n_done:
             info["final_obs"] = self._obs.copy()
             info["_final_obs"] = done.copy()
             self._restart(np.flatnonzero(done))
         return self._obs.copy(), out.reward.astype(np.float32), terminated, truncated, info
 
-    def _charge_help(self):
-        """The curriculum's help cost, taken from this decision's reward and return: ``help_cost`` ·
-        u per agent (u: ``BalanceAssistant.help_used``, of its active skill's assistant). None when
-        no skill's curriculum charges for help."""
-        if len(self.skills) == 1:
-            if self.curriculum.curriculum.help_cost == 0.0:
-                return None
-            cost = self.curriculum.curriculum.help_cost * self.assistant.help_used(self._assist_in_force)
-        else:
-            weights = [self.curricula[name].curriculum.help_cost if name in self.curricula else 0.0
-                       for name in self.skills]
-            if not any(weights):
-                return None
-            cost = np.zeros(self.num_envs)
-            for s, name in enumerate(self.skills):
-                if weights[s]:
-                    mine = self.agent_skill == s
-                    cost[mine] = weights[s] * self.assistants[name].help_used(self._assist_in_force)[mine]
-        self._out.reward[:] -= cost
-        self._return[:] -= cost
-        return cost
-
-    def _curriculum_episodes_ended(self, agents):
-        """Tell the curriculum how each ended episode went (time alive, distance along +x, return).
-        With several skills, each skill's curriculum hears of its own share of the episode: the time,
-        distance and return while it was active, and the mean target speed v̂ = ∫ v̂ dt / t then."""
-        if len(self.skills) == 1:
-            x = self._pose[:, POSE.pelvis_position]
-            for k in agents:
-                changes = self.curriculum.episode_ended(k, self._steps[k] * self.control_dt,
-                                                        x[k] - self._start_x[k], self._return[k], self._target[k])
-                self.curriculum_changes += [dict(change, env_step=self.total_steps, skill=self.skill)
-                                            for change in changes]
-            return
-        for s, name in enumerate(self.skills):
-            controller = self.curricula.get(name)
-            if controller is None:
-                continue
-            for k in agents[self._skill_shares[agents, s, 0] > 0.0]:
-                time, distance, episode_return, target_time = self._skill_shares[k, s]
-                changes = controller.episode_ended(k, time, distance, episode_return, target_time / time)
-                self.curriculum_changes += [dict(change, env_step=self.total_steps, skill=name) for change in changes]
-
-    def _add_skill_shares(self):
-        """Add this decision to each agent's share of its active skill (time, distance, return, ∫ v̂ dt)."""
-        x = self._pose[:, POSE.pelvis_position]
-        shares = self._skill_shares[self._all_agents, self.agent_skill]  # (N, 4), a copy
-        shares += np.stack([np.full(self.num_envs, self.control_dt), x - self._last_x, self._out.reward,
-                            self._target * self.control_dt], axis=1)
-        self._skill_shares[self._all_agents, self.agent_skill] = shares
-        self._last_x[:] = x
+    def _since_switch(self):
+        """Each agent's time since its last switch of skill (s; large where it never switched)."""
+        return (self._steps - self._switch_step) * self.control_dt
 
     def assist_scales(self):
         """The Balance Assistant's scale for each agent (N,): its active skill's curriculum's (0 for a
-        skill without one)."""
-        time = self._steps * self.control_dt  # each agent's time in its episode (an unhelped one's help ends)
-        if len(self.skills) == 1:
-            return self.curriculum.scales(time)
-        scales = np.zeros(self.num_envs)
-        for s, name in enumerate(self.skills):
-            if name in self.curricula:
-                mine = self.agent_skill == s
-                scales[mine] = self.curricula[name].scales(time)[mine]
-                # A transition: for transition_seconds after a switch to this skill, transition_boost
-                # times the lesson's help (at most 1), so it goes when the lessons take the help away.
-                table = self.curricula[name].curriculum.table
-                moving = mine & ((self._steps - self._switch_step) * self.control_dt < table["transition_seconds"])
-                scales[moving] = np.minimum(1.0, table["transition_boost"] * scales[moving])
-        return scales
+        skill without one; ``Assistance.scales``)."""
+        return self.assistance.scales(self._steps * self.control_dt, self.agent_skill, self._since_switch())
 
-    #: What a BalanceAssistant sets in the scene (its body servo's settings).
-    _SERVO_FIELDS = ("servo_body", "servo_wrench", "servo_stiffness", "servo_damping", "servo_target_position",
-                     "servo_target_velocity", "servo_target_rotation", "servo_max")
-
-    def _assist_by_skill(self):
-        """Each agent assisted by its active skill's assistant (own gains and bounds): every assistant
-        sets the servo of the whole scene, with scale 0 for the agents not in its skill, and its
-        agents' rows are kept (numpy over all agents, one call per skill)."""
-        scales, scene, merged = self.assist_scales(), self.scene, None
-        self._assist_in_force = scales
-        for s, name in enumerate(self.skills):
-            assistant = self.assistants.get(name)
-            if assistant is None:
-                continue
-            mine = self.agent_skill == s
-            scene.servo_max[:] = (assistant.max_torque, assistant.max_force)
-            scene.servo_target_rotation[:] = np.eye(3)
-            assistant.set_forces(np.where(mine, scales, 0.0), self._target)
-            if merged is None:  # the first: every agent not assisted by a later one keeps these (off if not its own)
-                merged = {field: getattr(scene, field).copy() for field in self._SERVO_FIELDS}
-            else:
-                for field in self._SERVO_FIELDS:
-                    merged[field][mine] = getattr(scene, field)[mine]
-        for field in self._SERVO_FIELDS:
-            getattr(scene, field)[...] = merged[field]
+    # The curricula of the skills, their assistants, and those of the starting skill (None without one).
+    curricula = property(lambda self: self.assistance.controllers)
+    assistants = property(lambda self: self.assistance.assistants)
+    curriculum = property(lambda self: self.assistance.controller)
+    assistant = property(lambda self: self.assistance.assistant)
 
     def pop_curriculum_changes(self):
         """The lesson changes since the last call (for ``curriculum.CurriculumMonitor``)."""
-        changes, self.curriculum_changes = self.curriculum_changes, []
-        return changes
+        return self.assistance.pop_changes()
 
     def _compiled(self, kernel, *args):
         """``kernel(*args)`` through the machine code found for it the first time
