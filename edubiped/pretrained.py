@@ -152,8 +152,9 @@ def _episodes(skill, policy, seeds, seconds, first_seed=0, gait=False, push=None
     skills = (skill,) if switch_every is None else (skill,) + tuple(s for s in ("walk", "stand") if s != skill)
     env = unassisted_env(skill, seeds, seconds, config={"gait_period": clock_period}, skills=skills)
     try:
-        return run_episodes(env, policy, first_seed, gait=gait, push=push, switch_every=switch_every,
-                            walk_speed=WALK_SPEED)
+        records, _, figures = run_episodes(env, policy, first_seed, gait=gait, push=push, switch_every=switch_every,
+                                           walk_speed=WALK_SPEED)
+        return records, figures
     finally:
         env.close()
 

@@ -405,6 +405,11 @@ class BipedVecEnv:
             target_velocity = sum(target) / 2 if isinstance(target, (list, tuple)) else target
         self.set_target_velocity(target_velocity, agents)
 
+    def pelvis_positions(self):
+        """(N, 3) each agent's pelvis position now (world, m): after a step, an agent whose episode
+        ended and was reset is at its new episode's start."""
+        return self._pose[:, POSE_SLICES["pelvis_position"]].copy()
+
     def active_skills(self):
         """Each agent's active skill by name, (N,) array of str."""
         return np.asarray(self.skills)[self.agent_skill]

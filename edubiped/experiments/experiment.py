@@ -62,7 +62,7 @@ def evaluate_unassisted(run_dir, episodes=5, seconds=20.0, seed=10_000):
     env_table = {k: v for k, v in config["env"].items() if k not in ("skill", "num_agents")}
     env = unassisted_env(config["env"]["skill"], episodes, seconds, config=env_table)
     policy = load_policy(run_dir, "latest")
-    records, figures = run_episodes(env, lambda obs: policy.act(obs, deterministic=True), seed, gait=True)
+    records, _, figures = run_episodes(env, lambda obs: policy.act(obs, deterministic=True), seed, gait=True)
     env.close()
     fell, time_alive = records["fell"], records["time_alive"]
     return {"episodes": episodes, "survived": int(np.sum(~fell & (time_alive >= seconds - 1e-6))),

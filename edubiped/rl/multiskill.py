@@ -43,6 +43,7 @@ from edubiped import config as config_module
 from edubiped.config import ConfigError
 from edubiped.envs.observations import fit_observation
 from edubiped.rl.checkpoints import CheckpointError, atomic_torch_save, find_checkpoint, load_checkpoint_file
+from edubiped.rl.evaluation import run_episodes
 from edubiped.rl.metrics import progress_line
 from edubiped.rl.runs import load_run_config
 from edubiped.rl.ppo import (ActorCritic, RunningObsNormalizer, TrainedPolicy, apply_log_std_schedule,
@@ -603,16 +604,53 @@ class MultiSkillRun:
 SETTLE_TOLERANCE = 0.1  # m/s: settled after a switch once the 1 s mean speed is this close to the new target
 
 
+class SwitchTracker:
+    """What ``evaluate_switching`` measures at each decision, beside the episodes: per skill the
+    error |v̄ − v̂| of the forward speed v̄ averaged over the last second against the target v̂, and the
+    time from a switch until v̄ settles within ``SETTLE_TOLERANCE`` of the new target (or the next
+    switch or a fall comes first: unsettled)."""
+
+    def __init__(self, env):
+        self.env, n = env, env.num_envs
+        self.window = max(1, round(1.0 / env.control_dt))
+        self.speeds = np.zeros((n, self.window))  # the last second of forward speeds, a ring
+        self.t, self.since_switch, self.settling = 0, np.zeros(n), np.zeros(n, bool)
+        self.settle_times, self.unsettled = [], 0
+        self.error_sum, self.error_count = np.zeros(len(env.skills)), np.zeros(len(env.skills))
+
+    def step(self, info, done):
+        """After a step, before the controller decides (the skills are those that acted)."""
+        self.speeds[:, self.t % self.window] = info["pelvis_velocity"][:, 0]
+        self.t += 1
+        mean_speed = self.speeds[:, :min(self.t, self.window)].mean(axis=1)
+        error = np.abs(mean_speed - info["target_velocity"])
+        np.add.at(self.error_sum, self.env.agent_skill, error)
+        np.add.at(self.error_count, self.env.agent_skill, 1.0)
+        self.since_switch += self.env.control_dt
+        settled_now = self.settling & (error < SETTLE_TOLERANCE)
+        self.settle_times += self.since_switch[settled_now].tolist()
+        self.settling &= ~settled_now
+        self.unsettled += int(np.sum(self.settling & done))
+        self.settling &= ~done
+        self.speeds[done] = 0.0
+
+    def switched(self, switched):
+        """After the controller decided: the agents it switched start settling."""
+        self.unsettled += int(np.sum(self.settling & switched))
+        self.settling |= switched
+        self.since_switch[switched] = 0.0
+
+
 def evaluate_switching(run_dir, episodes=10, seconds=60.0, interval=(2.0, 4.0), seed=10_000, checkpoint="latest",
                        switch_at=None, deterministic=True):
     """Run a multi-skill run's policies unassisted under the heuristic input, a switch every
     t ~ U(interval) s per agent (with the run's own switch timing, or ``switch_at``), ``episodes``
-    agents for ``seconds`` s each (an agent that falls starts again and goes on). Returns a dict:
+    agents for ``seconds`` s each (an agent that falls starts again and goes on:
+    ``edubiped.rl.evaluation.run_episodes`` over a fixed number of decisions). Returns a dict:
     switches, falls, ``falls_per_100_switches``; per skill ``<skill>/speed_error``, the mean over its
     decisions of |v̄ − v̂| (v̄: forward speed averaged over the last second, m/s); ``settle_seconds``,
     the mean time from a switch until |v̄ − v̂_new| < 0.1 m/s, over the switches that settled before
-    the next switch or a fall, and ``settled_fraction``, their share."""
-
+    the next switch or a fall, and ``settled_fraction``, their share (``SwitchTracker``)."""
     run_dir = Path(run_dir)
     config = load_run_config(run_dir)
     table = check_multiskill(config)
@@ -621,44 +659,22 @@ def evaluate_switching(run_dir, episodes=10, seconds=60.0, interval=(2.0, 4.0), 
     steps = max(1, round(seconds / probe_dt))
     env = make_multiskill_env(config, seed=seed, num_agents=episodes, assisted=False, episode_steps=steps)
     controller = make_controller(env, table, seed, interval=interval, switch_at=switch_at)
-    obs, _ = env.reset(seed=seed)
-    assign_start_skills(env, controller, table["skills"])
-    obs = env.observation()
-    n, dt, window = env.num_envs, env.control_dt, max(1, round(1.0 / env.control_dt))
-    speeds = np.zeros((n, window))  # the last second of forward speeds, a ring
-    since_switch, settling = np.zeros(n), np.zeros(n, bool)
-    settle_times, unsettled, falls = [], 0, 0
-    error_sum, error_count = np.zeros(len(env.skills)), np.zeros(len(env.skills))
     by_skill = [policies[name] for name in env.skills]
-    for t in range(steps):
-        actions = np.zeros((n, env.single_action_space.shape[0]))
+
+    def act(obs):  # each agent with its active skill's policy, one forward pass per skill in play
+        actions = np.zeros((env.num_envs, env.single_action_space.shape[0]))
         for s in np.unique(env.agent_skill):
             rows = env.agent_skill == s
             actions[rows] = by_skill[s].act(obs[rows], deterministic)
-        obs, _, terminated, truncated, info = env.step(actions)
-        done = np.asarray(terminated) | np.asarray(truncated)
-        speeds[:, t % window] = info["pelvis_velocity"][:, 0]
-        filled = min(t + 1, window)
-        mean_speed = speeds[:, :filled].mean(axis=1)
-        error = np.abs(mean_speed - info["target_velocity"])
-        np.add.at(error_sum, env.agent_skill, error)
-        np.add.at(error_count, env.agent_skill, 1.0)
-        since_switch += dt
-        settled_now = settling & (error < SETTLE_TOLERANCE)
-        settle_times += since_switch[settled_now].tolist()
-        settling &= ~settled_now
-        falls += int(np.sum(info["fell"]))
-        unsettled += int(np.sum(settling & done))
-        settling &= ~done
-        speeds[done] = 0.0
-        switched = controller.decide(done)
-        unsettled += int(np.sum(settling & switched))
-        settling |= switched
-        since_switch[switched] = 0.0
-        obs = env.observation()
+        return actions
+
+    tracker = SwitchTracker(env)
+    records, _, _ = run_episodes(env, act, seed, decisions=steps, controller=controller, on_step=tracker.step,
+                                 on_switch=tracker.switched,
+                                 after_reset=lambda env: assign_start_skills(env, controller, table["skills"]))
     env.close()
-    unsettled += int(settling.sum())
-    switches = controller.switches
+    unsettled = tracker.unsettled + int(tracker.settling.sum())
+    settle_times, switches, falls = tracker.settle_times, controller.switches, int(records["fell"].sum())
     result = {"run": run_dir.name, "episodes": episodes, "seconds": seconds, "switches": switches, "falls": falls,
               "falls_per_100_switches": 100.0 * falls / switches if switches else float("nan"),
               "settle_seconds": float(np.mean(settle_times)) if settle_times else float("nan"),
@@ -667,5 +683,6 @@ def evaluate_switching(run_dir, episodes=10, seconds=60.0, interval=(2.0, 4.0), 
               "timed_out_switches": controller.timed_out, "policy": table["policy"],
               "env_steps_trained": int(by_skill[0].metadata["env_steps"])}
     for s, name in enumerate(env.skills):
-        result[f"{name}/speed_error"] = float(error_sum[s] / error_count[s]) if error_count[s] else float("nan")
+        count = tracker.error_count[s]
+        result[f"{name}/speed_error"] = float(tracker.error_sum[s] / count) if count else float("nan")
     return result

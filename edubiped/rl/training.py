@@ -24,10 +24,10 @@ import torch
 
 from curriculum import Curriculum, CurriculumMonitor
 from edubiped import config as config_module
-from edubiped.biped.gait import GaitRecorder
 from edubiped.files import RESUME_HINT, atomic_write_text
 from edubiped.rl.checkpoints import (add_clock_inputs, check_compatible, check_network, find_checkpoint,
                                      load_checkpoint, load_policy, save_checkpoint)
+from edubiped.rl.evaluation import run_episodes
 from edubiped.rl.events import EventMirror
 from edubiped.rl.metrics import MetricsLog, progress_line
 from edubiped.rl.multiskill import MultiSkillRun, is_multiskill
@@ -272,14 +272,15 @@ def train_run(config, run_dir, resume=False, initialize_from=None, echo=print, m
 # -- evaluation ------------------------------------------------------------------------------------
 def evaluate_run(run_dir, episodes=10, seed=1, checkpoint="latest", num_agents=None, deterministic=True,
                  progress=None):
-    """Run the policy for ``episodes`` episodes; return a dict of means (NaN where the env lacks a key).
-    ``progress`` (an ``edubiped.progress.Progress``) is told of every episode that ends.
+    """Run the policy for ``episodes`` episodes, unassisted (``edubiped.rl.evaluation.run_episodes``:
+    the agents go on until that many have ended); return a dict of means (NaN where the env lacks a
+    key). ``progress`` (an ``edubiped.progress.Progress``) is told of every episode that ends.
 
-    Distance per episode is Σ v_x·dt, the pelvis's displacement along +x (the target's direction),
-    using the env's ``control_dt`` (or ``dt``) if it has one; forward speed is, as everywhere
-    (``edubiped.rl.evaluation``), that displacement over the time alive, averaged over episodes; falls
-    count episodes that ended with ``info["fell"]``. ``gait``: the gait figures of the biped's episodes
-    (``edubiped.biped.gait``: pelvis height, flight, strides per second, phase, symmetry, effort).
+    Distance per episode is the pelvis's displacement along +x (the target's direction), forward
+    speed, as in every evaluation, that displacement over the time alive, averaged over episodes;
+    falls count episodes that ended in a fall; reward terms are means per agent-decision. ``gait``:
+    the gait figures of the biped's episodes (``edubiped.biped.gait``: pelvis height, flight, strides
+    per second, phase, symmetry, effort).
     """
     run_dir = Path(run_dir)
     config = load_run_config(run_dir)
@@ -289,56 +290,34 @@ def evaluate_run(run_dir, episodes=10, seed=1, checkpoint="latest", num_agents=N
     check_compatible({"obs_dim": policy.obs_dim, "act_dim": policy.act_dim, "skill": policy.skill},
                      env.single_observation_space.shape[0], env.single_action_space.shape[0],
                      config["env"]["skill"], path=policy.metadata["path"])
-    dt = getattr(env, "control_dt", getattr(env, "dt", None))
-    n = env.num_envs
-    obs, _ = env.reset(seed=seed)
-    distance = np.zeros(n)
-    returns, lengths, distances, fell_flags = [], [], [], []
-    term_sums, speed_sum, step_count = {}, 0.0, 0
-    max_steps = 1_000_000 // n + 1000  # a safety net for envs whose episodes never end
-    gait = GaitRecorder(env) if hasattr(env, "scene") else None  # the biped (the toy env has no gait)
     if progress is not None:
         progress.start(total=episodes)
-    for _ in range(max_steps):
-        obs, reward, terminated, truncated, info = env.step(policy.act(obs, deterministic))
-        step_count += n
-        for name, value in info.get("reward_terms", {}).items():
-            term_sums[name] = term_sums.get(name, 0.0) + float(np.sum(value))
-        if "pelvis_velocity" in info:
-            vx = np.asarray(info["pelvis_velocity"])[:, 0]
-            speed_sum += float(vx.sum())
-            if dt is not None:
-                distance += vx * dt
-        done = np.asarray(terminated) | np.asarray(truncated)
-        if gait is not None:
-            gait.record(env, info, done)
-        if "_episode" in info:
-            for i in np.flatnonzero(np.asarray(info["_episode"])):
-                returns.append(float(info["episode"]["r"][i]))
-                lengths.append(float(info["episode"]["l"][i]))
-                fell_flags.append(bool(np.asarray(info["fell"])[i]) if "fell" in info else False)
-                known = dt is not None and "pelvis_velocity" in info
-                distances.append(float(distance[i]) if known else float("nan"))
-            if progress is not None:
-                progress.update(min(len(returns), episodes))
-        distance[done] = 0.0
-        if len(returns) >= episodes:
-            break
+    ended = [0]
+
+    def count(info, done):
+        ended[0] += int(np.sum(done))
+        if progress is not None and done.any():
+            progress.update(min(ended[0], episodes))
+
+    max_decisions = 1_000_000 // env.num_envs + 1000  # a safety net for envs whose episodes never end
+    records, totals, gait = run_episodes(env, lambda obs: policy.act(obs, deterministic), seed,
+                                         gait=hasattr(env, "scene"), episodes=episodes, decisions=max_decisions,
+                                         on_step=count)
     env.close()
-    k = min(episodes, len(returns))
-    has_speed = step_count > 0 and speed_sum != 0.0
+    whole = ~records["cut"]
+    k = int(whole.sum())
+    mean = lambda name: float(np.mean(records[name][whole])) if k else float("nan")  # noqa: E731
     return {
         "run": run_dir.name,
         "checkpoint": policy.metadata["path"],
         "env_steps_trained": policy.metadata["env_steps"],
         "assisted": False,  # evaluation never uses the Balance Assistant
         "episodes": k,
-        "mean_return": float(np.mean(returns[:k])) if k else float("nan"),
-        "mean_episode_length": float(np.mean(lengths[:k])) if k else float("nan"),
-        "falls": int(sum(fell_flags[:k])),
-        "mean_forward_speed": float(np.mean([d / (length * dt) for d, length in zip(distances[:k], lengths[:k])]))
-        if has_speed and dt is not None and k else float("nan"),
-        "mean_distance": float(np.mean(distances[:k])) if k else float("nan"),
-        "reward_terms": {name: total / step_count for name, total in term_sums.items()},
-        "gait": gait.figures() if gait is not None else {},
+        "mean_return": mean("return"),
+        "mean_episode_length": mean("length"),
+        "falls": int(np.sum(records["fell"][whole])),
+        "mean_forward_speed": mean("forward_speed"),
+        "mean_distance": mean("distance"),
+        "reward_terms": {name: total / max(totals["decisions"], 1) for name, total in totals["reward_terms"].items()},
+        "gait": gait or {},
     }
