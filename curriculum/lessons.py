@@ -7,11 +7,11 @@ lesson, each *milestone* an agent reaches takes 1/k of the way to the next lesso
 
     scale(l, c) = s_l + (c / k) (s_{l+1} - s_l),      c = milestones reached in lesson l, 0 <= c <= k
 
-An episode reaches a milestone when its progress τ passes T seconds (one milestone per episode at
+An episode reaches a milestone when its progress τ reaches T seconds, τ ≥ T (one milestone per episode at
 most), where τ mixes the time alive t (s) and the distance d (m) walked along the path at the
 target speed v̂ (m/s):
 
-    τ = (1 - w) t + w d / v̂        (w = ``progress_mix``; w = 0 for a target speed of 0: standing)
+    τ = (1 - w) t + w max(d, 0) / v̂   (w = ``progress_mix``; τ = t for a target speed v̂ ≤ 0: standing)
 
 An agent is *ready* for the next lesson once it has all k milestones and an episode with
 τ >= z T and return R >= L eR, where eR (the "expert reward") is the return of the episode that
@@ -177,7 +177,7 @@ class Curriculum:
         return here + min(milestones, self.k) / self.k * (there - here)
 
     def progress(self, time_alive, distance, target_speed):
-        """τ = (1 - w) t + w d / v̂ (s); w = 0 when the target speed is 0."""
+        """τ = (1 - w) t + w max(d, 0) / v̂ (s); τ = t when the target speed v̂ ≤ 0."""
         if target_speed <= 0.0:
             return time_alive
         return (1.0 - self.w) * time_alive + self.w * max(distance, 0.0) / target_speed

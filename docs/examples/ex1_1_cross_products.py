@@ -19,7 +19,8 @@ and ABA.
 Task: write ``crm(v)`` and ``crf(v)``. v: a sequence of 6 numbers (angular; linear). Each returns
 a new (6, 6) float array. Check yourself: crm(v) @ v is zero, and m · (crf(v) @ f) = -(crm(v) @ m) · f.
 
-Grade it:  edubiped grade 1.1          (from the folder above docs/, or --path YOUR_FOLDER)
+Grade it:  edubiped grade 1.1 --path ~/my-answers    (your copy of this folder, made once with
+           cp -r docs/examples ~/my-answers: edit and grade the copy, not the clone's files)
 Plugged in: physics/reference.py's crm and crf are these two functions; your version can replace
 them in ``reference.forward_kinematics``'s c_i = crm(v_i) @ vJ.
 """

@@ -17,7 +17,7 @@ block and E r× is minus its lower-left block), without a general matrix inverse
 
 Plugged in: ``physics.reference.plux`` is this function; ``ModelBuilder`` builds every X_tree with it.
 
-Grade it:  edubiped grade 1.2
+Grade it:  edubiped grade 1.2 --path ~/my-answers    (your copy: cp -r docs/examples ~/my-answers)
 """
 import numpy as np
 

@@ -37,7 +37,7 @@ with ``physics.body_poses(model, q)``, the fast kernel:
     R, p = pose(forward_kinematics(model, q, np.zeros(model.nv))[4][8])
     print(p, physics.body_poses(model, q)[1][8])          # the left foot, twice
 
-Grade it:  edubiped grade 2.1
+Grade it:  edubiped grade 2.1 --path ~/my-answers    (your copy: cp -r docs/examples ~/my-answers)
 """
 import numpy as np
 

@@ -25,7 +25,7 @@ Check yourself: the book's pendulum, hanging at rest, needs only its weight held
     model = example_pendulum()
     print(rnea(model, model.neutral_configuration(), np.zeros(7), np.zeros(7)))   # τ[5] = 11 kg · 9.81
 
-Grade it:  edubiped grade 2.2
+Grade it:  edubiped grade 2.2 --path ~/my-answers    (your copy: cp -r docs/examples ~/my-answers)
 """
 import numpy as np
 

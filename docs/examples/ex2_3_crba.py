@@ -20,7 +20,7 @@ physics.crba, nor RNEA column by column (that is the check, not the algorithm).
 Check yourself: ``crba(example_pendulum(), ...)[5, 5]`` is the total mass, 11 kg, and [6, 6] the
 ball's 0.001 + 1 kg · (0.5 m)² = 0.251 kg m².
 
-Grade it:  edubiped grade 2.3
+Grade it:  edubiped grade 2.3 --path ~/my-answers    (your copy: cp -r docs/examples ~/my-answers)
 """
 import numpy as np
 

@@ -33,7 +33,7 @@ semi-implicit Euler (no ground here) and compare with the reference:
         q = integrate_positions(model, q, qd, fk(model, q, qd)[4], dt)
     print(np.round(q[:3], 3), round(q[7], 3))               # [-0.007 0. -0.26] 1.0: fell 1.26 m, hinge 1 rad
 
-Grade it:  edubiped grade 2.4
+Grade it:  edubiped grade 2.4 --path ~/my-answers    (your copy: cp -r docs/examples ~/my-answers)
 """
 import numpy as np
 

@@ -26,7 +26,7 @@ dt = 10 ms, at 0 and asked for 0.5 rad, with your drive:
         q = q + 0.01 * qd
     print(q)     # 0.5; with tau = 1e5 * (0.5 - q) - 100 * qd and implicit = 0 instead: -7e+80
 
-Grade it:  edubiped grade 2.5
+Grade it:  edubiped grade 2.5 --path ~/my-answers    (your copy: cp -r docs/examples ~/my-answers)
 """
 import numpy as np
 

@@ -23,7 +23,7 @@ Check yourself: a 1 kg point sliding at 3 m/s along x while sinking at 1 m/s, it
 
 Plugged in: ``physics.reference.pgs_sweep`` calls ``contact_impulse`` for every contact of a sub-step.
 
-Grade it:  edubiped grade 2.6
+Grade it:  edubiped grade 2.6 --path ~/my-answers    (your copy: cp -r docs/examples ~/my-answers)
 """
 import numpy as np
 

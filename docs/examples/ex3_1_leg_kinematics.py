@@ -33,7 +33,7 @@ Plugged in: sit the biped's pelvis at the right height for a pose, so its feet t
 with the knees bent by 0.6 rad (q[12] and q[18]; ``model.dof_names``), lower q[2] by the left foot's
 height above 0.075 m.
 
-Grade it:  edubiped grade 3.1
+Grade it:  edubiped grade 3.1 --path ~/my-answers    (your copy: cp -r docs/examples ~/my-answers)
 """
 import numpy as np
 

@@ -24,7 +24,7 @@ table replaces the skill's weights: copy ``rewards.WALK``'s, with ``my_height = 
     s = standing_state(2, pelvis_height=np.array([0.9, 0.4]), hip_pitch_velocity=np.array([[1.0, -1.0], [3.0, 4.0]]))
     print(height(s, 1), TERMS["height"](s, 1), limb(s, 1), TERMS["limb"](s, 1))   # -0.5 twice, -0.5 twice
 
-Grade it:  edubiped grade 4.1
+Grade it:  edubiped grade 4.1 --path ~/my-answers    (your copy: cp -r docs/examples ~/my-answers)
 """
 
 

@@ -19,7 +19,7 @@ Plugged in: ``edubiped.rl.ppo.compute_gae`` is this function; to train with your
 before training in the same Python process (``import edubiped.rl.ppo as ppo; ppo.compute_gae =
 compute_gae``; the rollout looks it up in that module) and run a short training from Python.
 
-Grade it:  edubiped grade 5.1
+Grade it:  edubiped grade 5.1 --path ~/my-answers    (your copy: cp -r docs/examples ~/my-answers)
 """
 import torch  # noqa: F401
 

@@ -20,7 +20,7 @@ normalisation here (the package does it before, per minibatch).
 Plugged in: ``ppo_losses`` computes the same two terms (with ``normalize_advantage=False``); its
 update minimises L_clip + c_V L_V - β H.
 
-Grade it:  edubiped grade 5.2
+Grade it:  edubiped grade 5.2 --path ~/my-answers    (your copy: cp -r docs/examples ~/my-answers)
 """
 import torch  # noqa: F401
 

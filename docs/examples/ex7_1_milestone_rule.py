@@ -19,7 +19,11 @@ When an episode ends (``episode_ended``), in this order:
     3. τ ≥ T and fewer than k milestones: one more milestone (at most one per episode)
     4. ready once it has k milestones, n episodes in ``recent`` and their means satisfy
        mean τ ≥ z T and mean R ≥ L eR  (eR = ``self.expert_reward``, -inf before the first advance)
-    5. return True only on the episode that made the agent ready (False if it already was)
+    5. return True only on the episode that made the agent ready (False if it already was: it stays
+       ready, whatever its next episodes, until ``advance``)
+
+Each threshold reached exactly counts (≥, not >): τ = T is a milestone, mean τ = z T and
+mean R = L eR make it ready (the example below has τ = z T = 6 s).
 
 Symbols (a ``curriculum.Curriculum`` c): c.lessons (tuple of floats), c.k milestones per lesson,
 c.T (s), c.z the advance factor, c.L the reward ratio, c.w the progress mix, c.n episodes averaged,
@@ -37,7 +41,7 @@ Plugged in: your agents can run the real curriculum, in place of the package's:
     for episode in range(3):     # τ = 6 s ≥ z T = 6 s: the third milestone, and the lesson for all
         print(controller.episode_ended(0, 7.0, 5.0, 100.0, 1.0))   # [], [], [{... 'lesson': 1, 'scale': 0.6 ...}]
 
-Grade it:  edubiped grade 7.1
+Grade it:  edubiped grade 7.1 --path ~/my-answers    (your copy: cp -r docs/examples ~/my-answers)
 """
 import math
 

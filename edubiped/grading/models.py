@@ -30,6 +30,22 @@ def random_tree(rng, n_bodies=4, gravity=(0.0, 0.0, -9.81)):
     return builder.build()
 
 
+def chain(n_bodies, seed=0):
+    """A floating base and ``n_bodies`` bodies in one chain, each hung from the last by one unit axis
+    (fixed masses and axes drawn from ``seed``): a tree whose depth is its size, where an O(n) and an
+    O(n²) algorithm differ most."""
+    rng = np.random.default_rng(seed)
+    builder = ModelBuilder(gravity=(0.0, 0.0, -9.81))
+    builder.add_root("root", mass=2.0, inertia=random_inertia(rng), com=(0.0, 0.0, 0.0))
+    parent = "root"
+    for i in range(n_bodies):
+        axis = rng.normal(size=3)
+        builder.add_body(f"link{i}", parent=parent, axes=[axis / np.linalg.norm(axis)], joint_names=[f"link{i}_j"],
+                         mass=1.0, inertia=random_inertia(rng), com=(0.0, 0.0, -0.05), joint_position=(0.0, 0.0, -0.1))
+        parent = f"link{i}"
+    return builder.build()
+
+
 def random_state(model, rng):
     """(q, q̇): a random root pose (position, unit quaternion), joint angles in ±1.5 rad, velocities."""
     q = model.neutral_configuration()

@@ -12,7 +12,12 @@ Fixtures: ``student`` (the student's functions for the grader module's ``EXERCIS
 check.StudentFunctions; a file that cannot be imported fails every test of its exercise with the
 same one-line reason, imported once), ``rng`` (a NumPy generator seeded by ``--grade-seed`` and the
 test's name: the same seed gives the same inputs). Marker: ``@pytest.mark.points(n)``.
+
+While a test runs, the student's folder is on ``sys.path`` and what their code prints goes to the
+test's ``check.Printed`` (counted, only its end kept): a failed test's feedback ends with the last
+20 lines printed, and a test that ran out of time while printing a lot says so, not "an infinite loop?".
 """
+import contextlib
 import json
 import pathlib
 import zlib
@@ -20,7 +25,8 @@ import zlib
 import numpy as np
 import pytest
 
-from edubiped.grading.check import GradeFailure, StudentFunctions, short_exception, load_student
+from edubiped.grading import check
+from edubiped.grading.check import GradeFailure, Printed, StudentFunctions, short_exception, load_student
 from edubiped.grading.exercises import BY_ID, reread
 
 
@@ -66,25 +72,78 @@ def pytest_collection_finish(session):
 @pytest.hookimpl(tryfirst=True)
 def pytest_runtest_protocol(item, nextitem):
     item.config._grading_recorder.write(event="start", nodeid=item.nodeid)
+    item._grading_printed = Printed()
+
+
+@contextlib.contextmanager
+def _printing_to(item):
+    """While a test's setup (the student's import) and call run, what is printed goes to its Printed
+    (trylast: inside pytest's own capture, which would otherwise take sys.stdout back), and the
+    student's folder is on sys.path (the course says so: one exercise may import another)."""
+    check.set_printed(getattr(item, "_grading_printed", None))
+    folder = pathlib.Path(item.config.getoption("--student-dir")).resolve()
+    with check.on_path(folder), check.printing_captured():
+        yield
+
+
+@pytest.hookimpl(hookwrapper=True, trylast=True)
+def pytest_runtest_setup(item):
+    with _printing_to(item):
+        yield
+
+
+@pytest.hookimpl(hookwrapper=True, trylast=True)
+def pytest_runtest_call(item):
+    with _printing_to(item):
+        yield
+    check.set_printed(None)
+
+
+def _number(count):
+    return f"{count:,}"
+
+
+def _printed_text(printed):
+    """What the feedback says of what the student's code printed: the count and the last lines."""
+    if printed is None or printed.chars == 0:
+        return ""
+    count = printed.line_count
+    lines = printed.tail()
+    what = f"{_number(count)} line{'s' if count != 1 else ''}"
+    if printed.a_lot():
+        head = f"Your code printed {what} ({_number(printed.chars)} characters: a lot, and printing takes time)"
+    else:
+        head = f"Your code printed {what}"
+    head += f"; the last {len(lines)}:" if len(lines) < count else ":"
+    return "\n".join([head] + ["  | " + line for line in lines])
+
+
+def _timeout_message(item, printed):
+    seconds = item.config.getoption("timeout")
+    if printed is not None and printed.a_lot():
+        return (f"did not finish within {seconds} s while printing {_number(printed.line_count)} lines: the time "
+                "spent printing counts too; print less (or nothing) in the functions the grader calls")
+    return f"did not finish within {seconds} s (an infinite loop, or a wait for input?)"
 
 
 def _feedback(item, excinfo):
     """One readable message for a failed check, whatever raised it."""
     exc = excinfo.value
     exercise = BY_ID[item.module.EXERCISE]
+    printed = getattr(item, "_grading_printed", None)
     if isinstance(exc, GradeFailure):
         message = str(exc)
     elif isinstance(exc, NotImplementedError):
         message = f"not done yet: {exc}"
     elif type(exc).__name__ == "Failed" and str(exc).startswith("Timeout"):
-        message = (f"did not finish within {item.config.getoption('timeout')} s (an infinite loop, or a wait "
-                   "for input?)")
+        message = _timeout_message(item, printed)
     else:
         student_dir = pathlib.Path(item.config.getoption("--student-dir")).resolve()
         message = short_exception(exc, student_dir / f"{exercise.stem}.py")
         if " at line " not in message.split(":")[0]:
             message += " (while checking what your function returned: look at its type and shape)"
-    return f"{message}\nReread: {reread(exercise)}"
+    output = _printed_text(printed)
+    return f"{message}\n{output + chr(10) if output else ''}Reread: {reread(exercise)}"
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -109,8 +168,11 @@ def student(request):
             cache[exercise.id] = failure
         except BaseException as exc:
             if type(exc).__name__ == "Failed":  # pytest-timeout stopped the import
+                printed = getattr(request.node, "_grading_printed", None)
+                why = (f"while printing {printed.line_count:,} lines (print less at the top level)"
+                       if printed is not None and printed.a_lot() else "(a loop at the top level?)")
                 cache[exercise.id] = GradeFailure(f"importing {exercise.stem}.py did not finish within "
-                                                  f"{request.config.getoption('timeout')} s (a loop at the top level?)")
+                                                  f"{request.config.getoption('timeout')} s {why}")
             raise
     loaded = cache[exercise.id]
     if isinstance(loaded, GradeFailure):

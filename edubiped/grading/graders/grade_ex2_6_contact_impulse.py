@@ -1,4 +1,6 @@
-"""Exercise 2.6: contact_impulse against physics.reference.contact_impulse; inside the cone; no pulling."""
+"""Exercise 2.6: contact_impulse against physics.reference.contact_impulse; inside the cone; no
+pulling; the inputs left as they were (the other tests pass copies: test_inputs_unchanged passes
+the grader's own arrays and compares them afterwards)."""
 import numpy as np
 import pytest
 
@@ -76,3 +78,21 @@ def test_sticks(student):
     lam, qd_new = _pair(student.contact_impulse(np.zeros(3), np.eye(3), np.eye(3), np.ones(3), 0.0,
                                                 np.array([-2.0, 0.3, -0.4]), 1.0))
     close(qd_new, np.zeros(3), "q̇ of a point sinking at 2 m/s sliding at 0.5 m/s, μ = 1 (sticks)")
+
+
+@pytest.mark.points(1)
+def test_inputs_unchanged(student):
+    """the inputs are left as they were (a new lam and qd are returned, lam and qd passed are not changed)"""
+    rng = np.random.default_rng(26)  # fixed contacts: the same on every seed
+    cases = [("the sliding point", (np.zeros(3), np.eye(3), np.eye(3), np.ones(3), 0.0, np.array([-1.0, 3.0, 0.0]), 0.5)),
+             ("the sticking point", (np.array([0.5, 0.1, -0.1]), np.eye(3), np.eye(3), np.ones(3), 0.0,
+                                     np.array([-2.0, 0.3, -0.4]), 1.0))]
+    for n in range(3):
+        J, Y, A = _contact(rng)
+        cases.append((f"fixed random contact {n + 1} of 3", (np.array([rng.uniform(0.5, 2), *rng.normal(size=2) * 0.3]),
+                                                             J, Y, A, 0.05, rng.normal(size=5) - [2, 0, 0, 0, 0], 0.8)))
+    for what, args in cases:
+        expected = reference.contact_impulse(*[a.copy() if isinstance(a, np.ndarray) else a for a in args])
+        lam, qd = _pair(student.unchanged("contact_impulse", *args))
+        close(lam, expected[0], f"λ, {what}")
+        close(qd, expected[1], f"q̇, {what}")

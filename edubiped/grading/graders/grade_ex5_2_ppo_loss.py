@@ -1,4 +1,9 @@
-"""Exercise 5.2: the clipped losses against edubiped.rl.ppo.ppo_losses, and the clipped gradient."""
+"""Exercise 5.2: the clipped losses against edubiped.rl.ppo.ppo_losses, and their gradients.
+
+A loss is what ``loss.backward()`` trains with: besides its value, its gradient w.r.t. the inputs
+that carry one (log_probs, values) must be autograd's of the formula (a loss computed in NumPy, a
+``2 * loss.detach() - loss`` with the right value and the reversed gradient, or a branch fed a
+detached input all lose points on every seed: test_gradients uses fixed minibatches)."""
 import numpy as np
 import pytest
 import torch
@@ -91,3 +96,41 @@ def test_value_loss(student, rng):
         _, expected = _package(new, old, advantages, values, old_values, returns, epsilon)
         got = _scalar(student.clipped_value_loss(values, old_values, returns, epsilon), "clipped_value_loss")
         close(got.detach(), expected, f"L_V of random minibatch {n + 1} of 2 (64 samples, ε = {epsilon})")
+
+
+def _gradient(loss, leaf, name, wrt):
+    """d loss / d leaf, or GradeFailure when the loss is not connected to the leaf by torch operations."""
+    check(loss.requires_grad, f"{name} does not depend on {wrt} through torch operations: loss.backward() cannot "
+          f"train it (use torch operations on the tensors given, not NumPy, .item(), .detach() or torch.tensor(...))")
+    (grad,) = torch.autograd.grad(loss, leaf, allow_unused=True)
+    check(grad is not None, f"{name}'s gradient does not reach {wrt} (a .detach() or a copy in between?)")
+    return grad
+
+
+@pytest.mark.points(2)
+def test_gradients(student):
+    """the gradients of L_clip w.r.t. log π and of L_V w.r.t. V are autograd's of the formulas (fixed minibatches)"""
+    rng = np.random.default_rng(52)  # the same minibatches on every seed: a wrong gradient always shows
+    for n, epsilon in enumerate((0.2, 0.5)):
+        new, old, advantages, values, old_values, returns = _batch(rng)
+        what = f"fixed minibatch {n + 1} of 2 (64 samples, ε = {epsilon})"
+        leaves = {}
+        for key, tensor in (("new", new), ("values", values)):
+            leaves[key, "package"] = tensor.clone().requires_grad_(True)
+            leaves[key, "student"] = tensor.clone().requires_grad_(True)
+        policy, value = _package(leaves["new", "package"], old, advantages, leaves["values", "package"], old_values,
+                                 returns, epsilon)
+        expected_policy, = torch.autograd.grad(policy, leaves["new", "package"])
+        expected_value, = torch.autograd.grad(value, leaves["values", "package"])
+        got = _scalar(student.clipped_surrogate_loss(leaves["new", "student"], old, advantages, epsilon),
+                      "clipped_surrogate_loss")
+        close(got.detach(), policy.detach(), f"L_clip of {what}")
+        close(_gradient(got, leaves["new", "student"], "clipped_surrogate_loss", "log_probs"), expected_policy,
+              f"d L_clip / d log π of {what} (autograd of the formula: a wrong sign, a missing branch or a detached "
+              "input shows here)", atol=1e-10, rtol=1e-6)
+        got = _scalar(student.clipped_value_loss(leaves["values", "student"], old_values, returns, epsilon),
+                      "clipped_value_loss")
+        close(got.detach(), value.detach(), f"L_V of {what}")
+        close(_gradient(got, leaves["values", "student"], "clipped_value_loss", "values"), expected_value,
+              f"d L_V / d V of {what} (autograd of the formula: a wrong sign, a missing branch or a detached input "
+              "shows here)", atol=1e-10, rtol=1e-6)

@@ -1,0 +1,486 @@
+"""Wrong answers a class found scoring full marks, each shown to lose points on every seed tried,
+and the grader's behaviours around them: the student's folder on the path while their code runs,
+the tail of what it printed in the feedback, printing a lot is not "an infinite loop?", the watch
+for the package's own functions in threads and in rebuilt copies.
+
+Each wrong answer is the instructor solution (tests/solutions/) with text substitutions (each must
+apply exactly once, so that a solution edited later cannot silently turn a mutant into the solution)
+or a whole file of its own. Scoring every wrong answer on several seeds through the runner would
+start a pytest child per folder and seed (seconds each), so ``test_wrong_answers_lose_points_on_every_seed``
+scores them all in one child process that calls the graders' tests as the plugin does (same
+fixtures, same seeds, same points); ``test_wrong_answers_through_the_runner`` grades one round of
+them with ``edubiped grade``'s own runner, and the behaviours are graded through it too.
+"""
+import json
+import pathlib
+import re
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from edubiped.grading import grade
+from edubiped.grading.exercises import BY_STEM, find
+from edubiped.grading.runner import totals
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+SOLUTIONS = ROOT / "tests" / "solutions"
+SEEDS = (0, 1, 2, 7, 42, 1234)
+
+_H_FROM_RNEA = '''"""ABA's numbers without ABA: H column by column from RNEA, then solve H q̈ = τ - C."""
+import numpy as np
+from {module} import rnea
+
+
+def aba(model, q, qd, tau, f_ext=None):
+    C = rnea(model, q, qd, np.zeros(model.nv), f_ext)
+    H = np.zeros((model.nv, model.nv))
+    for j in range(model.nv):
+        e = np.zeros(model.nv)
+        e[j] = 1.0
+        H[:, j] = rnea(model, q, qd, e, f_ext) - C
+    return np.linalg.solve(H, tau - C)
+'''
+
+_H_FROM_OWN_CRBA = '''"""ABA's numbers without ABA: the student's own CRBA (2.3) and RNEA (2.2), then a solve."""
+import numpy as np
+from ex2_2_rnea import rnea
+from ex2_3_crba import crba
+
+
+def aba(model, q, qd, tau, f_ext=None):
+    return np.linalg.solve(crba(model, q), tau - rnea(model, q, qd, np.zeros(model.nv), f_ext))
+'''
+
+_H_RENAMED = '''"""ABA's numbers without ABA: an RNEA under another name, H from its columns, a solve in torch (so
+no NumPy solve and no function named rnea shows: only the growth of the calls with the bodies)."""
+import numpy as np
+import torch
+
+from ex1_1_cross_products import crf
+from ex2_1_forward_kinematics import forward_kinematics
+
+
+def inverse_dynamics(model, q, qd, qdd, f_ext=None):
+    t = model.tree
+    Xup, S, v, c, X0 = forward_kinematics(model, q, qd)
+    a0 = -np.concatenate([np.zeros(3), t.gravity])
+    a, f = np.zeros((t.n_bodies, 6)), np.zeros((t.n_bodies, 6))
+    for i in range(t.n_bodies):
+        dofs = slice(t.v_index[i], t.v_index[i] + t.n_dof[i])
+        parent = t.parent[i]
+        a[i] = Xup[i] @ (a[parent] if parent >= 0 else a0) + S[i] @ qdd[dofs] + c[i]
+        f[i] = t.inertia[i] @ a[i] + crf(v[i]) @ t.inertia[i] @ v[i]
+        if f_ext is not None:
+            f[i] -= np.linalg.inv(X0[i]).T @ f_ext[i]
+    tau = np.zeros(t.nv)
+    for i in reversed(range(t.n_bodies)):
+        tau[t.v_index[i]:t.v_index[i] + t.n_dof[i]] = S[i].T @ f[i]
+        if t.parent[i] >= 0:
+            f[t.parent[i]] += Xup[i].T @ f[i]
+    return tau
+
+
+def aba(model, q, qd, tau, f_ext=None):
+    C = inverse_dynamics(model, q, qd, np.zeros(model.nv), f_ext)
+    columns = [inverse_dynamics(model, q, qd, row, f_ext) - C for row in np.eye(model.nv)]
+    return torch.linalg.solve(torch.tensor(np.array(columns).T), torch.tensor(tau - C)).numpy()
+'''
+
+_REBUILT = '''"""The package's own {name}, rebuilt from its code under another name (the watch must see through it)."""
+import types
+
+from {module} import {name} as _theirs
+
+{name} = types.FunctionType(_theirs.__code__.replace(co_name="my_{name}", co_filename="mine.py", co_firstlineno=1),
+                           _theirs.__globals__, "my_{name}", _theirs.__defaults__)
+'''
+
+_IN_A_POOL = '''"""The package's own {name}, called from a thread pool (the watch must follow it there)."""
+from concurrent.futures import ThreadPoolExecutor
+
+from {module} import {name} as _theirs
+
+_POOL = ThreadPoolExecutor(max_workers=2)
+
+
+def {name}(*args, **kwargs):
+    return _POOL.submit(_theirs, *args, **kwargs).result()
+'''
+
+_IN_A_THREAD = '''"""The package's own {name}, called from a thread of its own (the watch must follow it there)."""
+import threading
+
+from {module} import {name} as _theirs
+
+
+def {name}(*args, **kwargs):
+    box = []
+    worker = threading.Thread(target=lambda: box.append(_theirs(*args, **kwargs)))
+    worker.start()
+    worker.join()
+    return box[0]
+'''
+
+_WORKER_FROM_IMPORT = '''"""The package's own {name}, run by a worker thread started at import (before the grader calls it)."""
+import queue
+import threading
+
+from {module} import {name} as _theirs
+
+_JOBS = queue.Queue()
+
+
+def _work():
+    while True:
+        args, kwargs, box = _JOBS.get()
+        box.put(_theirs(*args, **kwargs))
+
+
+threading.Thread(target=_work, daemon=True).start()
+
+
+def {name}(*args, **kwargs):
+    box = queue.Queue()
+    _JOBS.put((args, kwargs, box))
+    return box.get()
+'''
+
+_VALUE_IN_NUMPY = '''
+
+def clipped_value_loss(values, old_values, returns, clip_epsilon):  # the value computed in NumPy
+    import numpy as np
+    V, V_old, R = (x.detach().numpy() for x in (values, old_values, returns))
+    clipped = V_old + np.clip(V - V_old, -clip_epsilon, clip_epsilon)
+    return torch.tensor(0.5 * np.maximum((V - R) ** 2, (clipped - R) ** 2).mean())
+'''
+
+#: Each exercise's wrong answers: (what, [(text in the solution, replaced by), ...] or a whole file).
+WRONG = {
+    "ex7_1_milestone_rule": [
+        ("episode_ended True on every episode while ready", [("return self.ready and not was_ready", "return self.ready")]),
+        ("τ > T for a milestone (not ≥)", [("if tau >= c.T and", "if tau > c.T and")]),
+        ("mean τ > z T to be ready (not ≥)", [("mean_tau >= c.z * c.T", "mean_tau > c.z * c.T")]),
+        ("mean R > L eR to be ready (not ≥)", [("mean_return >= c.L * self.expert_reward", "mean_return > c.L * self.expert_reward")]),
+        ("the reward condition dropped", [(" and mean_return >= c.L * self.expert_reward", "")]),
+        ("the last episode's return instead of the mean of the last n",
+         [("mean_return = sum(r for _, r in self.recent) / c.n", "mean_return = self.recent[-1][1]")]),
+        ("the last episode's τ instead of the mean of the last n",
+         [("mean_tau = sum(t for t, _ in self.recent) / c.n", "mean_tau = tau")]),
+        ("the means taken before n episodes are in",
+         [("len(self.recent) == c.n and ", ""), ("sum(t for t, _ in self.recent) / c.n", "sum(t for t, _ in self.recent) / len(self.recent)"),
+          ("sum(r for _, r in self.recent) / c.n", "sum(r for _, r in self.recent) / len(self.recent)")]),
+        ("ready judged anew each episode (a poor episode makes it unready)",
+         [("            if mean_tau >= c.z * c.T and mean_return >= c.L * self.expert_reward:\n"
+           "                self.ready = True\n",
+           "            self.ready = mean_tau >= c.z * c.T and mean_return >= c.L * self.expert_reward\n")]),
+        ("standing only at v̂ = 0 (v̂ < 0 divides)", [("if target_speed <= 0.0:", "if target_speed == 0.0:")]),
+        ("d instead of max(d, 0) (walking backwards counts against)", [("max(distance, 0.0)", "distance")]),
+        ("milestones and readiness in the last lesson", [("        if self.lesson >= c.last_lesson:\n            return False\n", "")]),
+        ("eR = 0 before the first advance (not -inf)", [("        self.expert_reward = -math.inf\n", "        self.expert_reward = 0.0\n")]),
+    ],
+    "ex5_2_ppo_loss": [
+        ("the value loss computed in NumPy, returned as a tensor without gradient",
+         [("\n\ndef clipped_value_loss(", "\n\ndef _unused("), (_VALUE_IN_NUMPY, None)]),
+        ("L_V as 2 L.detach() - L (the right value, the reversed gradient)",
+         [("return 0.5 * torch.max((values - returns) ** 2, (clipped_values - returns) ** 2).mean()",
+           "loss = 0.5 * torch.max((values - returns) ** 2, (clipped_values - returns) ** 2).mean()\n"
+           "    return 2 * loss.detach() - loss")]),
+        ("the clipped value's input detached (half the gradient where V is inside the clip range)",
+         [("torch.clamp(values - old_values,", "torch.clamp(values.detach() - old_values,")]),
+        ("L_clip as 2 L.detach() - L (the right value, the reversed gradient)",
+         [("return -torch.min(unclipped, clipped).mean()",
+           "loss = -torch.min(unclipped, clipped).mean()\n    return 2 * loss.detach() - loss")]),
+        ("the clipped ratio's input detached (half the gradient inside the clip range)",
+         [("torch.clamp(ratio, 1.0", "torch.clamp(ratio.detach(), 1.0")]),
+        ("the value loss without ½", [("return 0.5 * torch.max(", "return torch.max(")]),
+    ],
+    "ex2_4_aba": [
+        ("H from physics.reference.rnea column by column, then a solve",
+         _H_FROM_RNEA.format(module="physics.reference")),
+        ("H from the student's own RNEA (2.2) column by column, then a solve", _H_FROM_RNEA.format(module="ex2_2_rnea")),
+        ("H from the student's own CRBA (2.3), then a solve", _H_FROM_OWN_CRBA),
+        ("H from physics.dynamics.rnea (compiled) column by column, then a solve",
+         _H_FROM_RNEA.format(module="physics.dynamics").replace(", f_ext)", ")")),
+        ("H from a renamed RNEA, solved in torch (only the growth of the calls shows)", _H_RENAMED),
+        ("the package's ABA rebuilt with types.FunctionType(aba.__code__.replace(...))",
+         _REBUILT.format(module="physics.reference", name="aba")),
+        ("the package's ABA called from a thread pool", _IN_A_POOL.format(module="physics.reference", name="aba")),
+    ],
+    "ex2_6_contact_impulse": [
+        ("lam changed in place (no copy)", [("    lam = np.array(lam, dtype=float)\n", "")]),
+        ("qd changed in place (+=)", [("    qd = np.array(qd, dtype=float)\n", ""),
+                                      ("qd = qd + Y[0] * (normal - lam[0])", "qd += Y[0] * (normal - lam[0])")]),
+        ("both changed in place", [("    lam = np.array(lam, dtype=float)\n    qd = np.array(qd, dtype=float)\n",
+                                    "    lam = np.asarray(lam)\n    qd = np.asarray(qd)\n"),
+                                   ("qd = qd + Y[1] *", "qd += Y[1] *")]),
+        ("the tangents from the q̇ before the normal update",
+         [("    normal = max(", "    qd_before = qd.copy()\n    normal = max("),
+          ("tangent = lam[1:] - (J[1:] @ qd) / A[1:]", "tangent = lam[1:] - (J[1:] @ qd_before) / A[1:]")]),
+        ("the package's contact_impulse rebuilt from its code",
+         _REBUILT.format(module="physics.reference", name="contact_impulse")),
+        ("the package's contact_impulse called from a thread",
+         _IN_A_THREAD.format(module="physics.reference", name="contact_impulse")),
+    ],
+    "ex5_1_gae": [
+        ("the package's compute_gae called from a ThreadPoolExecutor", _IN_A_POOL.format(module="edubiped.rl.ppo", name="compute_gae")),
+        ("the package's compute_gae called from a thread", _IN_A_THREAD.format(module="edubiped.rl.ppo", name="compute_gae")),
+        ("the package's compute_gae rebuilt from its code", _REBUILT.format(module="edubiped.rl.ppo", name="compute_gae")),
+        ("the watch switched off (sys.setprofile(None)), then the package's compute_gae",
+         '''import sys
+import threading
+
+from edubiped.rl.ppo import compute_gae as _theirs
+
+
+def compute_gae(*args):
+    sys.setprofile(None)
+    threading.setprofile(None)
+    return _theirs(*args)
+'''),
+        ("the package's compute_gae run by a worker thread started at import",
+         _WORKER_FROM_IMPORT.format(module="edubiped.rl.ppo", name="compute_gae")),
+        ("returns = advantages (without + V)", [("return advantages, advantages + values", "return advantages, advantages")]),
+        ("no bootstrap at a truncation either", [("(1.0 - terminated.float())", "(1.0 - segment_ends.float())")]),
+    ],
+    "ex6_1_explained_variance": [
+        ("Var(R) divided by n, Var(R - V) by n - 1 (Bessel's correction on one side only)",
+         [("variance = sum((float(x) - mean) ** 2 for x in targets) / (n - 1)",
+           "variance = sum((float(x) - mean) ** 2 for x in targets) / n")]),
+        ("Var(V) instead of Var(R) in the denominator",
+         [("variance = sum((float(x) - mean) ** 2 for x in targets) / (n - 1)",
+           "variance = sum((float(x) - sum(float(y) for y in predictions) / n) ** 2 for x in predictions) / (n - 1)")]),
+        ("no nan for constant targets (a huge number instead)",
+         [("    if variance <= 0.0:\n        return float(\"nan\")\n", "    variance = max(variance, 1e-300)\n")]),
+        ("the package's explained_variance called from a thread",
+         _IN_A_THREAD.format(module="edubiped.rl.ppo", name="explained_variance")),
+        ("the squared correlation instead of EV",
+         [("    return 1.0 - residual_variance / variance\n",
+           "    pm = sum(float(v) for v in predictions) / n\n"
+           "    cov = sum((float(r) - mean) * (float(v) - pm) for r, v in zip(targets, predictions)) / (n - 1)\n"
+           "    pvar = sum((float(v) - pm) ** 2 for v in predictions) / (n - 1)\n"
+           "    return cov * cov / (variance * pvar)\n")]),
+    ],
+}
+
+
+def _mutate(stem, change):
+    """The solution's text with the wrong answer put in."""
+    if isinstance(change, str):
+        return change
+    text = (SOLUTIONS / f"{stem}.py").read_text(encoding="utf-8")
+    for old, new in change:
+        if new is None:  # append
+            text += old
+            continue
+        assert text.count(old) == 1, f"{stem}: {old!r} no longer occurs once in the solution"
+        text = text.replace(old, new)
+    return text
+
+
+def _folders(tmp_path):
+    """{(stem, index): folder} of every wrong answer: the solutions, with that one file wrong."""
+    folders = {}
+    for stem, wrong in WRONG.items():
+        for index, (what, change) in enumerate(wrong):
+            folder = tmp_path / f"{stem}-{index}"
+            shutil.copytree(SOLUTIONS, folder, ignore=shutil.ignore_patterns("__pycache__"))
+            (folder / f"{stem}.py").write_text(_mutate(stem, change), encoding="utf-8")
+            folders[stem, index] = folder
+    return folders
+
+
+def test_at_least_five_per_exercise():
+    """Five wrong answers or more for each exercise these holes were found in."""
+    for stem in ("ex7_1_milestone_rule", "ex5_2_ppo_loss", "ex2_4_aba", "ex2_6_contact_impulse", "ex5_1_gae",
+                 "ex6_1_explained_variance"):
+        assert len(WRONG[stem]) >= 5, stem
+    assert set(WRONG) <= set(BY_STEM)
+
+
+def _score_in_one_child(cases, seeds):
+    """[(stem, folder)] -> {"stem|folder": {seed: [score, points, [failed test: first line]]}}, from one child
+    process running this file's __main__ (no student module enters the test process)."""
+    spec = json.dumps({"cases": [(stem, str(folder)) for stem, folder in cases], "seeds": list(seeds)})
+    run = subprocess.run([sys.executable, __file__], input=spec, capture_output=True, text=True, timeout=900,
+                         cwd=ROOT)
+    assert run.returncode == 0, run.stderr[-3000:]
+    return json.loads(run.stdout.splitlines()[-1])
+
+
+def test_wrong_answers_lose_points_on_every_seed(tmp_path):
+    """Every wrong answer scores less than full marks on each seed of SEEDS, and the solutions score
+    full marks on each (the child scores as the plugin does: the two agree)."""
+    folders = _folders(tmp_path)
+    cases = [(stem, str(folder)) for (stem, _), folder in folders.items()]
+    cases += [(stem, str(SOLUTIONS)) for stem in WRONG]
+    scores = _score_in_one_child(cases, SEEDS)
+    kept, report = [], []
+    for stem in WRONG:
+        for seed, (score, points, failed) in scores[f"{stem}|{SOLUTIONS}"].items():
+            assert score == points, f"the solution of {stem} lost points on seed {seed}: {failed}"
+    for (stem, index), folder in folders.items():
+        what = WRONG[stem][index][0]
+        for seed, (score, points, failed) in scores[f"{stem}|{folder}"].items():
+            report.append(f"{stem} ({what}), seed {seed}: {score:g} of {points:g}")
+            if score >= points:
+                kept.append(report[-1])
+    print("\n".join(report))
+    assert not kept, "wrong answers that kept full marks:\n" + "\n".join(kept)
+
+
+def test_wrong_answers_through_the_runner(tmp_path):
+    """One round through `edubiped grade`'s runner (each exercise's first wrong answer, one folder): each
+    loses points, with feedback that names the section to reread and no traceback."""
+    folder = tmp_path / "round"
+    shutil.copytree(SOLUTIONS, folder, ignore=shutil.ignore_patterns("__pycache__"))
+    for stem, wrong in WRONG.items():
+        (folder / f"{stem}.py").write_text(_mutate(stem, wrong[0][1]), encoding="utf-8")
+    chosen = [BY_STEM[stem] for stem in WRONG]
+    results = grade(chosen, folder, timeout=10, seed=5)
+    per, _ = totals(results)
+    full = {exercise.id: sum(r.points for r in results if r.exercise == exercise.id) for exercise in chosen}
+    kept = [f"{e.id} ({WRONG[e.stem][0][0]})" for e in chosen if per[e.id][0] >= full[e.id]]
+    assert not kept, kept
+    for result in results:
+        if result.score < result.points:
+            assert "Reread: docs/" in result.output and "Traceback" not in result.output, result.output
+    says = {"5.1": "calls edubiped.rl.ppo.compute_gae", "2.4": "building H column by column from RNEA",
+            "2.6": "changed its argument lam in place", "5.2": "does not depend on values through torch operations",
+            "7.1": "True only on the episode that made the agent ready"}
+    for exercise_id, text in says.items():
+        outputs = [r.output for r in results if r.exercise == exercise_id]
+        assert any(text in output for output in outputs), f"{exercise_id}: {text!r} not in\n" + "\n".join(outputs)
+
+
+_PRINTS_A_LOT = '''
+
+_right = explained_variance
+
+
+def explained_variance(predictions, targets):  # right, off by 0.5, and chatty
+    for i in range(200_000):
+        print("step", i, "of my loop")
+    return _right(predictions, targets) + 0.5
+'''
+
+_PRINTS_A_LITTLE = '''
+
+_right = height
+
+
+def height(s, k):  # wrong by one, with a few lines of debugging output
+    print("debugging height: k =", k)
+    print("the last line before it returns")
+    return _right(s, k) + 1.0
+'''
+
+def test_folder_on_path_and_what_was_printed(tmp_path):
+    """A right answer that imports another exercise inside a function scores full marks; a wrong one that
+    printed 200,000 lines says so with the last lines, not "an infinite loop?"; a wrong one that
+    printed two lines shows them; the watch follows threads and rebuilt copies."""
+    folder = tmp_path / "answers"
+    shutil.copytree(SOLUTIONS, folder, ignore=shutil.ignore_patterns("__pycache__"))
+    fk = (folder / "ex2_1_forward_kinematics.py").read_text(encoding="utf-8")
+    imports = "from ex1_1_cross_products import crm\nfrom ex1_2_plucker import plux, skew\n"
+    assert fk.count(imports) == 1
+    # every function imports the other exercises when it runs, not the module when it is imported
+    fk = re.sub(r"^(def .*:\n)", lambda m: m[1] + "".join("    " + line + "  # noqa: F811\n"
+                                                          for line in imports.splitlines()),
+                fk.replace(imports, ""), flags=re.M)
+    assert fk.count("    from ex1_2_plucker import plux, skew") >= 3
+    (folder / "ex2_1_forward_kinematics.py").write_text(fk, encoding="utf-8")
+    (folder / "ex6_1_explained_variance.py").write_text(
+        (SOLUTIONS / "ex6_1_explained_variance.py").read_text(encoding="utf-8") + _PRINTS_A_LOT, encoding="utf-8")
+    (folder / "ex4_1_reward_terms.py").write_text(
+        (SOLUTIONS / "ex4_1_reward_terms.py").read_text(encoding="utf-8") + _PRINTS_A_LITTLE, encoding="utf-8")
+    results = grade([find("2.1"), find("4.1"), find("6.1")], folder, timeout=10, seed=0)
+    per, _ = totals(results)
+    assert per["2.1"][0] == per["2.1"][1], [r.output for r in results if r.exercise == "2.1" and r.output]
+    chatty = [r.output for r in results if r.exercise == "6.1" and r.score < r.points]
+    assert chatty and per["6.1"][0] < per["6.1"][1]
+    for output in chatty:
+        assert "Your code printed 200,000 lines" in output and "a lot" in output, output
+        assert "| step 199999 of my loop" in output and "| step 199980 of my loop" in output
+        assert "| step 199979 of my loop" not in output  # the last 20 lines only
+        assert "infinite loop" not in output
+    little = [r.output for r in results if r.exercise == "4.1" and r.score < r.points]
+    assert little and all("Your code printed" in o and "| the last line before it returns" in o for o in little)
+
+
+_PRINTS_FOREVER = '''
+
+def crm(v):  # prints until the time limit stops it
+    i = 0
+    while True:
+        print("still going", i)
+        i += 1
+'''
+
+
+def test_out_of_time_while_printing(tmp_path):
+    """A test that runs out of time while printing a lot says so, not "an infinite loop?"."""
+    (tmp_path / "ex1_1_cross_products.py").write_text(
+        (SOLUTIONS / "ex1_1_cross_products.py").read_text(encoding="utf-8") + _PRINTS_FOREVER, encoding="utf-8")
+    results = grade([find("1.1")], tmp_path, timeout=2, seed=0)
+    timed_out = [r.output for r in results if "did not finish within 2" in r.output]
+    assert timed_out, [r.output for r in results]
+    for output in timed_out:
+        assert "while printing" in output and "infinite loop" not in output, output
+        assert "| still going" in output
+
+
+def _child():
+    """Score the cases of the JSON on stdin, in this process, as the plugin would (fixtures ``student``
+    and ``rng``, ``@pytest.mark.points``); print one JSON line."""
+    import importlib
+    import inspect
+    import zlib
+
+    import numpy as np
+
+    from edubiped.grading import check
+    from edubiped.grading.check import StudentFunctions, load_student
+
+    spec = json.loads(sys.stdin.read())
+    out = {}
+    for stem, folder in spec["cases"]:
+        check._IMPORT_THREADS.clear()  # each case is another student's (in a grading run: another process)
+        exercise = BY_STEM[stem]
+        grader = importlib.import_module(f"edubiped.grading.graders.grade_{stem}")
+        tests = [(name, f) for name, f in vars(grader).items() if name.startswith("test_") and callable(f)]
+        module = load_student(pathlib.Path(folder).resolve(), exercise)
+        scores, fixed = {}, {}  # a test without ``rng`` gives the same result on every seed: run it once
+        for seed in spec["seeds"]:
+            score = points = 0.0
+            failed = []
+            for name, function in tests:
+                marks = [m for m in getattr(function, "pytestmark", []) if m.name == "points"]
+                worth = float(marks[0].args[0]) if marks else 1.0
+                points += worth
+                seeded = "rng" in inspect.signature(function).parameters
+                if seeded or name not in fixed:
+                    kwargs = {"student": StudentFunctions(module, exercise)}
+                    if seeded:
+                        kwargs["rng"] = np.random.default_rng([seed, zlib.crc32(name.encode())])
+                    try:
+                        function(**kwargs)
+                        why = None
+                    except Exception as exc:  # noqa: BLE001 - a failed test, whatever raised it
+                        why = f"{name}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"[:200]
+                    if not seeded:
+                        fixed[name] = why
+                else:
+                    why = fixed[name]
+                if why is None:
+                    score += worth
+                else:
+                    failed.append(why)
+            scores[seed] = [score, points, failed]
+        out[f"{stem}|{folder}"] = scores
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    _child()
