@@ -208,7 +208,7 @@ def test_every_observation_part_is_written():
 
     env = BipedVecEnv(2)
     for step in (lambda: env.reset(seed=0)[0], lambda: env.step(np.zeros((2, 14)))[0]):
-        env._obs[:] = np.nan
+        env.state.obs[:] = np.nan
         obs = step()
         assert np.isfinite(obs).all(), [name for name, s in part.items() if not np.isfinite(obs[:, s]).all()]
     q = env.scene.q[0]

@@ -4,6 +4,8 @@ each in their own loop and that drifted apart: torch's threads while collecting,
 naming what ``latest.pt`` holds, the warning for a non-finite loss, the device, and the curriculum's
 file from the first step."""
 import csv
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +14,8 @@ import torch
 from edubiped.config import ConfigError, load_config
 from edubiped.rl import multiskill, ppo
 from edubiped.rl.checkpoints import load_checkpoint as load_single
+from edubiped.rl.ppo import tensors_to_numpy
+from edubiped.rl.runs import load_run_config
 from edubiped.rl.training import train_run
 
 TINY = ["env.num_agents=4", "ppo.buffer_size=128", "ppo.batch_size=64", "ppo.num_layers=1", "ppo.hidden_units=16",
@@ -113,3 +117,27 @@ def test_the_curriculum_file_exists_from_the_first_step(tmp_path, name, files):
             rows = list(csv.DictReader(handle))
         assert [(row["env_step"], row["lesson"], row["rule"]) for row in rows] == [("0", "0", "start")], file
         assert np.isclose(float(rows[0]["scale"]), 1.0)
+
+
+OLD_RUNS = Path(__file__).resolve().parent / "data" / "legacy_runs"
+
+
+@pytest.mark.parametrize("run", ["tiny-walk", "tiny-ms"])
+def test_run_folders_of_the_two_loops_before_still_resume(tmp_path, run):
+    """Run folders whose checkpoints name the env's state arrays as the package did before
+    ``AgentState`` (``_history``, ``_steps``, ``_return``, ...) and were written by a single-skill and
+    a multi-skill loop of their own (tests/data/legacy_runs: 2 agents, a 1 x 8 network) resume here:
+    the env's state comes back from the checkpoint, then one more update trains."""
+    shutil.copytree(OLD_RUNS / run, tmp_path / run)
+    saved = tensors_to_numpy(torch.load(tmp_path / run / "checkpoints" / "latest.pt", weights_only=True)["env_state"])
+    config = load_run_config(tmp_path / run)
+    restored = train_run(config, tmp_path / run, resume=True, echo=lambda line: None, make_plots_at_end=False,
+                         stop_after_updates=0)
+    state = restored.env.state
+    for old_name, value in saved["env"].items():
+        name = "episode_return" if old_name == "_return" else old_name.lstrip("_")
+        assert np.array_equal(getattr(state, name), value), name
+    assert np.array_equal(restored.env.scene.q, saved["scene"]["q"])
+    config["ppo"]["max_steps"] = restored.env_steps + 1
+    more = train_run(config, tmp_path / run, resume=True, echo=lambda line: None, make_plots_at_end=False)
+    assert more.updates == restored.updates + 1

@@ -93,7 +93,7 @@ def test_observation_of_the_mirror_state_is_the_mirrored_observation():
     obs, _ = env.reset(seed=4)
     # the helper is the env's observation: the same numbers as the reset's
     np.testing.assert_array_equal(observe(env, env.scene.q[0], env.scene.v[0], env.scene.body_contact[0],
-                                          env._history[0], env._steps[0], env._target[0]), obs[0])
+                                          env.state.history[0], env.state.steps[0], env.state.target[0]), obs[0])
     obs_perm, obs_sign = observation_mirror(env.model)
     body_perm = [MODEL.body_names.index(mirror_name(name)) for name in MODEL.body_names]
     rng = np.random.default_rng(0)
@@ -127,7 +127,7 @@ def mirrored_pair_error(action_sign=None, seed=0, decisions=50, action_scale=0.0
     env.reset(seed=seed)
     scene = env.scene
     physics.reset_copy(scene, 1, *mirror_state(scene.q[0], scene.v[0], env.model))
-    env.set_target_velocity(env._target[0])
+    env.set_target_velocity(env.state.target[0])
     rng = np.random.default_rng(seed)
     worst = 0.0
     for _ in range(decisions):

@@ -12,6 +12,7 @@ the targets for ``decision_period`` physics steps of ``physics_dt`` (defaults 6 
 """
 import math
 import types
+from collections import namedtuple
 
 import gymnasium
 import numba
@@ -32,6 +33,40 @@ from physics.compile import entry_point
 
 
 NO_SWITCH = -(2 ** 40)  # ``_switch_step`` of an agent that has not switched skill in its episode
+
+
+#: The agents' state between decisions, one row per agent: every array the kernels carry from one
+#: decision to the next and a checkpoint keeps (``BipedVecEnv.get_state``), in one record, as
+#: ``physics.Scene`` holds the physics'.
+AgentState = namedtuple("AgentState", (
+    "agent_skill",     # (N,) the active skill, an index into the env's skills
+    "history",         # (N, window + 1, 2) pelvis x, y at the last decisions (the velocity window)
+    "steps",           # (N,) decisions in the episode
+    "switch_step",     # (N,) the decision of the episode at which the skill last switched (NO_SWITCH: none)
+    "episode_return",  # (N,) the episode's return so far
+    "target",          # (N,) the target speed, m/s
+    "last_touchdown",  # (N,) the decision of the last touchdown (-1: none yet)
+    "feet_before",     # (N, 2) left and right foot on the ground at the last decision
+    "foot_air_time",   # (N, 2) s each foot has been off the ground
+    "push_left",       # (N,) s the push under way has left
+    "next_push",       # (N,) s until the next random push
+    "obs",             # (N, observation size) float32, the last observation
+    "pose",            # (N, POSE_SIZE) the pelvis's pose and the feet's, as observed
+    "start_x",         # (N,) pelvis x at the episode's start, for the distance walked
+    "skill_shares",    # (N, skills, 4) each skill's share of the episode: time, distance, return, ∫ v̂ dt
+    "last_x",          # (N,) pelvis x at the last decision, for the distance of one decision
+))
+
+
+def agent_state(n, window, observation_size, skills, start_skill):
+    """A fresh ``AgentState`` of ``n`` agents, all in skill ``start_skill``."""
+    return AgentState(
+        agent_skill=np.full(n, start_skill, np.int64), history=np.zeros((n, window + 1, 2)),
+        steps=np.zeros(n, np.int64), switch_step=np.full(n, NO_SWITCH), episode_return=np.zeros(n),
+        target=np.zeros(n), last_touchdown=np.full(n, -1), feet_before=np.zeros((n, 2), bool),
+        foot_air_time=np.zeros((n, 2)), push_left=np.zeros(n), next_push=np.zeros(n),
+        obs=np.zeros((n, observation_size), np.float32), pose=np.zeros((n, POSE_SIZE)), start_x=np.zeros(n),
+        skill_shares=np.zeros((n, skills, 4)), last_x=np.zeros(n))
 
 
 class BipedVecEnv:
@@ -83,7 +118,6 @@ class BipedVecEnv:
         self._pelvis = self._bodies[0]
         self._tree_fields = tuple(tree)
         self.skills = skills
-        self.agent_skill = np.full(int(num_agents), skills.index(self.skill), np.int64)  # index into skills
         self._set_skill_configs(skill_configs)  # also sets the kernels' rules and outputs
         self.control_dt = self._rules.control_dt
         self.observation_size = observation_size(config["gait_period"])  # fixed for the env's life
@@ -92,29 +126,14 @@ class BipedVecEnv:
         self.observation_space = gymnasium.vector.utils.batch_space(self.single_observation_space, self.num_envs)
         self.action_space = gymnasium.vector.utils.batch_space(self.single_action_space, self.num_envs)
         n = self.num_envs
-        self._history = np.zeros((n, self._rules.window + 1, 2))  # pelvis x, y at the last decisions
-        self._steps = np.zeros(n, np.int64)
-        self._switch_step = np.full(n, NO_SWITCH)  # the decision of the episode at which the skill last switched
-        self._return = np.zeros(n)
-        self._target = np.zeros(n)
-        self._last_touchdown = np.full(n, -1)
-        self._feet_before = np.zeros((n, 2), bool)
-        self._foot_air_time = np.zeros((n, 2))  # s each foot has been off the ground
-        self._push_left = np.zeros(n)
-        self._next_push = np.zeros(n)
-        self._obs = np.zeros((n, self.observation_size), np.float32)
-        self._pose = np.zeros((n, POSE_SIZE))
+        self.state = agent_state(n, self._rules.window, self.observation_size, len(self.skills),
+                                 skills.index(self.skill))
         self._actions = np.zeros((n, self.model.nu))  # this decision's actions, clipped to [-1, 1]
         self._push_due = np.zeros(n, bool)
         self._start_noise = np.zeros((n, 2, len(self._joint_dofs)))  # joint angles, rates at reset
         self._rngs = [np.random.default_rng(i) for i in range(n)]
         self._all_agents = np.arange(n)
         self._stand_q = biped.ready_stance(self.model)
-        self._start_x = np.zeros(n)  # pelvis x at each episode's start, for the distance walked
-        # Per agent and skill, this episode's share of each skill (for the skills' curricula):
-        # time (s), distance along +x (m), return, and ∫ v̂ dt (m), read when the episode ends.
-        self._skill_shares = np.zeros((n, len(self.skills), 4))
-        self._last_x = np.zeros(n)  # pelvis x at the last decision, for the distance of one decision
         self.total_steps = 0  # env steps taken, all agents together
         # The Balance Assistant curriculum of each skill (``curriculum`` package, envs/assistance.py)
         self.assistance = Assistance(curriculum, self.skills, self.skill, self.model, self.scene, n, self._pelvis)
@@ -197,16 +216,17 @@ class BipedVecEnv:
 
     # -- state ----------------------------------------------------------------------------------
 
-    _STATE_ARRAYS = ("_history", "_steps", "_return", "_target", "_last_touchdown", "_feet_before",
-                     "_foot_air_time", "_push_left", "_next_push", "_obs", "_pose", "_start_x", "agent_skill", "_skill_shares",
-                     "_last_x", "_switch_step")
+    @property
+    def agent_skill(self):
+        """(N,) each agent's active skill, an index into ``skills`` (``state.agent_skill``)."""
+        return self.state.agent_skill
 
     def get_state(self):
         """Everything needed to continue bit for bit: the physics scene, the episode bookkeeping
         and the agents' random-number states (plain arrays and dicts, for a checkpoint)."""
         return {
             "scene": {name: getattr(self.scene, name).copy() for name in self.scene._fields},
-            "env": {name: getattr(self, name).copy() for name in self._STATE_ARRAYS},
+            "env": {name: value.copy() for name, value in self.state._asdict().items()},
             "rng": [rng.bit_generator.state for rng in self._rngs],
             "total_steps": self.total_steps,
             **self.assistance.state_dict(),
@@ -216,8 +236,9 @@ class BipedVecEnv:
         """Restore what ``get_state`` returned (from a run with the same number of agents)."""
         for name, value in state["scene"].items():
             getattr(self.scene, name)[...] = value
-        for name, value in state["env"].items():
-            getattr(self, name)[...] = value
+        for name, value in state["env"].items():  # checkpoints before AgentState named them _history, ...
+            name = name.lstrip("_") if name != "_return" else "episode_return"
+            getattr(self.state, name)[...] = value
         for rng, rng_state in zip(self._rngs, state["rng"]):
             rng.bit_generator.state = rng_state
         self.total_steps = int(state.get("total_steps", 0))
@@ -234,19 +255,19 @@ class BipedVecEnv:
         scene = self.scene
         for k in agents:  # one generator per agent: these draws stay in Python
             rng = self._rngs[k]
-            target = targets[self.agent_skill[k]]
+            target = targets[self.state.agent_skill[k]]
             self._start_noise[k] = rng.uniform(-noise, noise, noise_shape)  # the angles' draws, then the rates'
-            self._target[k] = rng.uniform(*target) if isinstance(target, (list, tuple)) else target
-            self._next_push[k] = rng.exponential(config["push_interval"])
+            self.state.target[k] = rng.uniform(*target) if isinstance(target, (list, tuple)) else target
+            self.state.next_push[k] = rng.exponential(config["push_interval"])
             physics.reset_copy(scene, k, self._stand_q)  # at rest: restart_kernel adds the noise
         agents = np.ascontiguousarray(agents, dtype=np.int64)  # one type, so one compiled function
         self._compiled(restart_kernel, self._tree_fields, agents, self._start_noise, scene.q, scene.v,
                        scene.body_contact, self._rules_fields, scene.drive_target, scene.external_force,
-                       self._history, self._steps, self._return, self._last_touchdown, self._feet_before,
-                       self._foot_air_time, self._push_left, self._target, self._obs, self._pose)
-        self._start_x[agents] = self._last_x[agents] = scene.q[agents, 0]
-        self._skill_shares[agents] = 0.0
-        self._switch_step[agents] = NO_SWITCH
+                       self.state.history, self.state.steps, self.state.episode_return, self.state.last_touchdown, self.state.feet_before,
+                       self.state.foot_air_time, self.state.push_left, self.state.target, self.state.obs, self.state.pose)
+        self.state.start_x[agents] = self.state.last_x[agents] = scene.q[agents, 0]
+        self.state.skill_shares[agents] = 0.0
+        self.state.switch_step[agents] = NO_SWITCH
 
     def reset(self, seed=None, options=None):
         """Reset every agent: ``(obs (N, D) float32, info)``. ``seed`` seeds agent i with seed + i."""
@@ -255,7 +276,7 @@ class BipedVecEnv:
         self._restart(self._all_agents)
         nobody = np.zeros(self.num_envs, bool)
         info = self._info(nobody, nobody.copy(), {}, np.zeros(self.num_envs))
-        return self._obs.copy(), info
+        return self.state.obs.copy(), info
 
     # -- step -----------------------------------------------------------------------------------
     def check_actions(self, actions):
@@ -278,17 +299,17 @@ class BipedVecEnv:
         actions = self.check_actions(actions)
         scene, config, out = self.scene, self.config, self._out
         if self._compiled(begin_decision_kernel, actions, self._rules_fields, self._actions, scene.drive_target,
-                          self._push_left, self._next_push, scene.external_force, self._push_due):
+                          self.state.push_left, self.state.next_push, scene.external_force, self._push_due):
             self._start_random_pushes()
         assistance = self.assistance
         if assistance.enabled:  # the servo's targets and gains; the physics applies them every sub-step
-            assistance.apply(self._steps * self.control_dt, self._target, self.agent_skill, self._since_switch())
+            assistance.apply(self.state.steps * self.control_dt, self.state.target, self.state.agent_skill, self._since_switch())
         physics.step(self.model, scene, config["physics_dt"], config["decision_period"])
         self.total_steps += self.num_envs
         agents_args = (self._tree_fields, self._rules_fields, self._out_fields, scene.q, scene.v, scene.status,
-                       scene.body_contact, self._history, self._steps, self._target, self._last_touchdown,
-                       self._feet_before, self._foot_air_time, self._obs, self._pose, self.agent_skill,
-                       self._switch_step)
+                       scene.body_contact, self.state.history, self.state.steps, self.state.target, self.state.last_touchdown,
+                       self.state.feet_before, self.state.foot_air_time, self.state.obs, self.state.pose, self.state.agent_skill,
+                       self.state.switch_step)
         threads = numba.get_num_threads()
         # Few agents: one thread. Right after the physics' parallel region a second one costs more
         # than it saves (8 agents: 25 µs serial, 36 µs in chunks on 2 threads; even at 16).
@@ -296,42 +317,42 @@ class BipedVecEnv:
             self._compiled(finish_agents_kernel, 0, self.num_envs, *agents_args)
         else:
             self._compiled(finish_agents_parallel_kernel, min(threads, self.num_envs), *agents_args)
-        n_done = self._compiled(reward_kernel, self._rules_fields, self._out_fields, self._actions, self._target,
-                                self._pose, self._return, self.agent_skill)
-        help_cost = assistance.charge(out.reward, self._return, self.agent_skill) if assistance.enabled else None
+        n_done = self._compiled(reward_kernel, self._rules_fields, self._out_fields, self._actions, self.state.target,
+                                self.state.pose, self.state.episode_return, self.state.agent_skill)
+        help_cost = assistance.charge(out.reward, self.state.episode_return, self.state.agent_skill) if assistance.enabled else None
         if assistance.enabled and len(self.skills) > 1:
-            x = self._pose[:, POSE.pelvis_position]
-            assistance.add_decision(self._skill_shares, self.agent_skill, self.control_dt, x - self._last_x,
-                                    out.reward, self._target)
-            self._last_x[:] = x
+            x = self.state.pose[:, POSE.pelvis_position]
+            assistance.add_decision(self.state.skill_shares, self.state.agent_skill, self.control_dt, x - self.state.last_x,
+                                    out.reward, self.state.target)
+            self.state.last_x[:] = x
         terminated, truncated, done = out.fell.copy(), out.truncated.copy(), out.done.copy()
         info = self._info(out.fell.copy(), out.unstable.copy(),
                           dict(zip(self._reward_terms, out.weighted_terms.copy())), out.time.copy())
         if help_cost is not None:
             info["reward_terms"]["help"] = -help_cost
-        info["episode"] = {"r": self._return.copy(), "l": self._steps.copy()}
+        info["episode"] = {"r": self.state.episode_return.copy(), "l": self.state.steps.copy()}
         info["_episode"] = done
         if assistance.enabled:
             info["assist_scale"] = self.assist_scales().copy()
             info["assist_wrench"] = assistance.assistant.applied.copy()
             if n_done:
-                x = self._pose[:, POSE.pelvis_position]
-                assistance.episodes_ended(np.flatnonzero(done), self.total_steps, self._steps * self.control_dt,
-                                          x - self._start_x, self._return, self._target, self._skill_shares)
+                x = self.state.pose[:, POSE.pelvis_position]
+                assistance.episodes_ended(np.flatnonzero(done), self.total_steps, self.state.steps * self.control_dt,
+                                          x - self.state.start_x, self.state.episode_return, self.state.target, self.state.skill_shares)
         if self.autoreset and n_done:
-            info["final_obs"] = self._obs.copy()
+            info["final_obs"] = self.state.obs.copy()
             info["_final_obs"] = done.copy()
             self._restart(np.flatnonzero(done))
-        return self._obs.copy(), out.reward.astype(np.float32), terminated, truncated, info
+        return self.state.obs.copy(), out.reward.astype(np.float32), terminated, truncated, info
 
     def _since_switch(self):
         """Each agent's time since its last switch of skill (s; large where it never switched)."""
-        return (self._steps - self._switch_step) * self.control_dt
+        return (self.state.steps - self.state.switch_step) * self.control_dt
 
     def assist_scales(self):
         """The Balance Assistant's scale for each agent (N,): its active skill's curriculum's (0 for a
         skill without one; ``Assistance.scales``)."""
-        return self.assistance.scales(self._steps * self.control_dt, self.agent_skill, self._since_switch())
+        return self.assistance.scales(self.state.steps * self.control_dt, self.state.agent_skill, self._since_switch())
 
     # The curricula of the skills, their assistants, and those of the starting skill (None without one).
     curricula = property(lambda self: self.assistance.controllers)
@@ -362,7 +383,7 @@ class BipedVecEnv:
             rng = self._rngs[k]
             angle = rng.uniform(0.0, 2.0 * np.pi)
             self.push(k, (force * np.cos(angle), force * np.sin(angle), 0.0), self.config["push_duration"])
-            self._next_push[k] = rng.exponential(self.config["push_interval"])
+            self.state.next_push[k] = rng.exponential(self.config["push_interval"])
 
     def push(self, agent, force, duration=0.2):
         """Push agent's pelvis with a world-frame ``force`` (N, 3 values) for ``duration`` s."""
@@ -370,22 +391,22 @@ class BipedVecEnv:
         if force.shape != (3,) or not np.all(np.isfinite(force)):
             raise ValueError(f"push force must be 3 finite numbers (N), got {force!r}")
         self.scene.external_force[agent, self._pelvis] = force
-        self._push_left[agent] = float(duration)
+        self.state.push_left[agent] = float(duration)
 
     def _info(self, fell, unstable, terms, time):
         """The step's ``info`` from fresh arrays (never the env's own, which the next step reuses)."""
-        pose = self._pose
+        pose = self.state.pose
         return {
             "pelvis_position": pose[:, POSE_SLICES["pelvis_position"]].copy(),
             "pelvis_velocity": pose[:, POSE_SLICES["pelvis_velocity"]].copy(),
-            "target_velocity": self._target.copy(), "fell": fell, "unstable": unstable,
+            "target_velocity": self.state.target.copy(), "fell": fell, "unstable": unstable,
             "reward_terms": terms, "time": time,
         }
 
     def set_target_velocity(self, speed, agents=None):
         """Change the target speed (m/s) now, for all agents or the given ones (the player's input);
         ``speed`` is one number or one per agent given."""
-        self._target[slice(None) if agents is None else agents] = np.asarray(speed, dtype=float)
+        self.state.target[slice(None) if agents is None else agents] = np.asarray(speed, dtype=float)
 
     def set_skill(self, agents, skill, target_velocity=None):
         """Make ``skill`` the active skill of ``agents`` (an index array, a mask or None for all) now,
@@ -397,9 +418,9 @@ class BipedVecEnv:
             raise ValueError(f"skill {skill!r} is not one of this env's skills; valid: {', '.join(self.skills)}")
         agents = slice(None) if agents is None else agents
         switching = np.zeros(self.num_envs, bool)
-        switching[agents] = self.agent_skill[agents] != self.skills.index(skill)
-        self._switch_step[switching] = self._steps[switching]  # a transition starts (its extra help)
-        self.agent_skill[agents] = self.skills.index(skill)
+        switching[agents] = self.state.agent_skill[agents] != self.skills.index(skill)
+        self.state.switch_step[switching] = self.state.steps[switching]  # a transition starts (its extra help)
+        self.state.agent_skill[agents] = self.skills.index(skill)
         if target_velocity is None:
             target = self._skill_configs[skill]["target_velocity"]
             target_velocity = sum(target) / 2 if isinstance(target, (list, tuple)) else target
@@ -408,20 +429,20 @@ class BipedVecEnv:
     def pelvis_positions(self):
         """(N, 3) each agent's pelvis position now (world, m): after a step, an agent whose episode
         ended and was reset is at its new episode's start."""
-        return self._pose[:, POSE_SLICES["pelvis_position"]].copy()
+        return self.state.pose[:, POSE_SLICES["pelvis_position"]].copy()
 
     def active_skills(self):
         """Each agent's active skill by name, (N,) array of str."""
-        return np.asarray(self.skills)[self.agent_skill]
+        return np.asarray(self.skills)[self.state.agent_skill]
 
     def observation(self):
         """The agents' observations now, with the target speed as it is now: what the last step
         returned, but with the target speed entry of agents whose target changed since (a switch),
         and the gait clock at phase 0 for those that switched skill at this decision."""
-        obs = self._obs.copy()
-        obs[:, OBSERVATION_SLICES["target_velocity"]] = self._target[:, None]
+        obs = self.state.obs.copy()
+        obs[:, OBSERVATION_SLICES["target_velocity"]] = self.state.target[:, None]
         if self.config["gait_period"] > 0.0:  # and the gait clock, restarted for those that switched now
-            obs[self._switch_step == self._steps, CLOCK_SLICE] = (0.0, 1.0)  # sin, cos of phase 0
+            obs[self.state.switch_step == self.state.steps, CLOCK_SLICE] = (0.0, 1.0)  # sin, cos of phase 0
         return obs
 
     @property
