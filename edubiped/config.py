@@ -19,6 +19,7 @@ import math
 from pathlib import Path
 
 from curriculum.lessons import CURRICULUM_KEYS
+from edubiped.files import atomic_write_text
 
 try:  # Python ≥ 3.11
     import tomllib
@@ -330,6 +331,4 @@ def dumps_toml(config):
 
 def write_toml(config, path):
     """Write the config atomically (temp file in the same folder, then os.replace)."""
-    from edubiped.files import atomic_write_text
-
     return atomic_write_text(path, dumps_toml(config))

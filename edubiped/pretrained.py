@@ -23,6 +23,10 @@ import numpy as np
 
 from edubiped.rl.checkpoints import load_policy, shipped_policy_path
 from edubiped.rl.evaluation import run_episodes, unassisted_env
+from edubiped.config import ConfigError
+from edubiped.envs.observations import OBSERVATION_SLICES
+from edubiped.rl.checkpoints import CheckpointError, find_checkpoint
+from edubiped.rl.multiskill import load_checkpoint as load_multiskill, load_skill_policies
 
 #: The skills a shipped policy may exist for, in the order ``acceptance`` checks them.
 SKILLS = ("walk", "stand")
@@ -71,8 +75,6 @@ class SwitchingController:
     switches the skill. ``policies``: {"stand": callable, "walk": callable}."""
 
     def __init__(self, policies, stand_below=0.05):
-        from edubiped.envs.observations import OBSERVATION_SLICES
-
         self.policies, self.stand_below = dict(policies), stand_below
         self._target = OBSERVATION_SLICES["target_velocity"].start
 
@@ -94,10 +96,6 @@ def load_candidate(skill, source, checkpoint="latest", results_dir="results"):
     """A trained run's policy for ``skill`` as a deterministic callable, to check against the
     acceptance before it ships: ``source`` a single-skill run or ``.pt``, or a multi-skill run
     holding ``skill``; ConfigError or CheckpointError in one line otherwise."""
-    from edubiped.config import ConfigError
-    from edubiped.rl.checkpoints import CheckpointError, find_checkpoint
-    from edubiped.rl.multiskill import load_checkpoint as load_multiskill, load_skill_policies
-
     if skill not in SKILLS or not source:
         raise ConfigError(f"--policy {skill}={source}: expected SKILL=RUN with SKILL one of {', '.join(SKILLS)}")
     path = find_checkpoint(source, checkpoint, results_dir)

@@ -24,6 +24,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from edubiped.files import atomic_write
+from edubiped.rl.multiskill import is_multiskill
+from edubiped.rl.runs import prepare_run_dir
+from edubiped.rl.training import train_run
 
 #: What a resuming worker needs of the run folder (the run's own config, its rows and its state), as
 #: glob patterns: a multi-skill run has a curriculum_<skill>.csv per skill.
@@ -69,10 +72,6 @@ def train_slice(task, run_dir):
     """Train ``run_dir`` up to ``task.stop_at_env_steps`` and run ``task.after``; returns the outcome
     ``{"env_steps", "interrupted", "after", "host"}``. ``interrupted`` is the signal that stopped it
     (Ctrl-C or SIGTERM: ``latest.pt`` holds the last completed update), else None."""
-    from edubiped.rl.multiskill import is_multiskill
-    from edubiped.rl.runs import prepare_run_dir
-    from edubiped.rl.training import train_run
-
     run_dir = Path(run_dir)
     resume = (run_dir / "checkpoints" / "latest.pt").exists()
     if not resume:  # a fresh trial, or one whose earlier attempt failed before its first checkpoint

@@ -34,6 +34,9 @@ from edubiped.rl.evaluation import run_episodes, unassisted_env
 from edubiped.rl.metrics import read_metrics
 from edubiped.rl.runlock import RunLock
 from edubiped.rl.runs import load_run_config
+from edubiped.rl.checkpoints import find_checkpoint
+from edubiped.rl.multiskill import check_multiskill, is_multiskill, policy_names
+from edubiped.files import atomic_write
 
 #: Each experiment: the shipped config it trains, its arms {arm: [--set overrides]} (or the dotted
 #: path of such a table), and the module that evaluates a slice and summarises the arms: its
@@ -209,9 +212,6 @@ def initial_checkpoints(arm_configs, sources, results_dir="results"):
     in every arm that has it (e.g. ``walk=results/walk-6M``, ``shared=results/walk-6M`` for the
     baseline's one policy; a policy without an entry starts afresh). ConfigError in one line for an
     entry no arm can take."""
-    from edubiped.rl.checkpoints import find_checkpoint
-    from edubiped.rl.multiskill import check_multiskill, is_multiskill, policy_names
-
     sources = [str(text) for text in sources]
     names = {arm: (policy_names(check_multiskill(config)) if is_multiskill(config) else ("",))
              for arm, config in arm_configs.items()}
@@ -390,7 +390,5 @@ def plot_arm_curves(path, curves, panels):
             ax.grid(alpha=0.3)
     axes[0].legend()
     fig.tight_layout()
-    from edubiped.files import atomic_write
-
     atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
     plt.close(fig)

@@ -38,6 +38,9 @@ from edubiped.progress import finish
 from edubiped.rl.metrics import read_metrics
 from edubiped.rl.runlock import RunLock
 from edubiped.rl.runs import run_dir_path
+from edubiped.cluster.trial import train_slice
+from edubiped.experiments.experiment import config_to_resume
+from edubiped.rl.training import make_env
 
 FINAL_UPDATES = 5
 TRIAL_FILE = "trial.json"
@@ -158,10 +161,6 @@ def run_sweep(config_name, grid_specs, seeds=3, steps=None, run_id=None, results
     ``cpus_per_trial``: where the trials run (``edubiped.cluster.runners.make_runner``); a failed slice
     is tried ``retries`` more times. ``progress`` (an ``edubiped.progress.Progress``) counts env steps.
     ``slice_function`` replaces ``edubiped.cluster.trial.train_slice`` (tests inject faults with it)."""
-    from edubiped.cluster.trial import train_slice
-    from edubiped.experiments.experiment import config_to_resume
-    from edubiped.rl.training import make_env
-
     grid = parse_grid(grid_specs)
     combinations = expand(grid)
     root = run_dir_path(results_dir, run_id or f"sweep_{Path(str(config_name)).stem}")

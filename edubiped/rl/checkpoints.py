@@ -11,6 +11,7 @@ import torch
 
 from edubiped.envs.observations import OBSERVATION_SIZE, fit_observation
 from edubiped.files import RESUME_HINT, atomic_write
+from edubiped.rl.ppo import ActorCritic, RunningObsNormalizer, TrainedPolicy
 
 FORMAT = "edubiped-ppo-v1"
 CLOCK_SIZE = 2  # the gait clock's part of the observation (sin, cos), edubiped.envs.observations.CLOCK_PART
@@ -134,8 +135,6 @@ def load_policy(path_or_run, checkpoint="latest", results_dir="results", seed=0)
     The result has ``act(obs, deterministic=True)`` and ``metadata`` (skill, obs_dim, act_dim,
     env_steps, config, env), which is what ``edubiped play`` and ``evaluate`` need.
     """
-    from edubiped.rl.ppo import ActorCritic, RunningObsNormalizer, TrainedPolicy
-
     path = find_checkpoint(path_or_run, checkpoint, results_dir)
     data = load_checkpoint(path)
     ppo = data["config"]["ppo"]

@@ -50,6 +50,10 @@ from edubiped.rl.ppo import (ActorCritic, RunningObsNormalizer, TrainedPolicy, a
                              batched_values, compute_gae, explained_variance, numpy_to_tensors, ppo_update,
                              scheduled_log_std, tensors_to_numpy)
 from edubiped.rl.symmetry import symmetry_maps
+from edubiped.envs import BipedVecEnv
+from edubiped.envs.controller import FOOT_EVENTS, ControllerAgent, HeuristicInput
+from edubiped.envs.skills import SKILL_TABLE
+from edubiped.rl import checkpoints
 
 FORMAT = "edubiped-multiskill-v1"
 SHARED = "shared"  # the baseline's one policy
@@ -65,9 +69,6 @@ def check_multiskill(config):
     """The ``[multiskill]`` table of a resolved configuration, with its skill names checked: an unknown
     skill, a staged skill that has no policy (is not among ``skills``), an unknown foot event, or a
     run on another env than the biped is a ConfigError in one line."""
-    from edubiped.envs.controller import FOOT_EVENTS
-    from edubiped.envs.skills import SKILL_TABLE
-
     table = config.get("multiskill")
     if table is None:
         raise ConfigError("not a multi-skill configuration: it has no [multiskill] table")
@@ -123,8 +124,6 @@ def skill_ppo(config, name):
     """The ``[ppo]`` table of one policy: the run's, with the skill's own overrides (``Skill.ppo``),
     then the configuration's for this policy (``multiskill.policy_ppo``, e.g. a stand with a network
     of another size than the walk's)."""
-    from edubiped.envs.skills import SKILL_TABLE
-
     ppo = dict(config["ppo"])
     overrides = dict(SKILL_TABLE[name].ppo if name in SKILL_TABLE else {},
                      **config.get("multiskill", {}).get("policy_ppo", {}).get(name, {}))
@@ -137,9 +136,6 @@ def make_multiskill_env(config, seed=None, num_agents=None, assisted=True, episo
     """The biped with every skill of ``[multiskill]``, each with its own curriculum (the ``[curriculum]``
     table of the skill's shipped config, ``Skill.curriculum``) when ``curriculum.enabled`` and
     ``assisted``; agents start in the first skill of the schedule."""
-    from edubiped.envs import BipedVecEnv
-    from edubiped.envs.skills import SKILL_TABLE
-
     table = check_multiskill(config)
     env_table = {key: value for key, value in config["env"].items() if key not in ("skill", "num_agents")}
     if episode_steps is not None:
@@ -158,8 +154,6 @@ def make_multiskill_env(config, seed=None, num_agents=None, assisted=True, episo
 def make_controller(env, table, seed, interval=None, switch_at=None):
     """The run's ControllerAgent: the heuristic input (probability p per decision, or a switch every
     U(a, b) s with ``interval``), its scope and switch timing."""
-    from edubiped.envs.controller import ControllerAgent, HeuristicInput
-
     source = HeuristicInput(env.skills, None if interval else table["switch_probability"], interval, seed=seed)
     return ControllerAgent(env, source, table["input_scope"], switch_at or table["switch_at"],
                            table["switch_timeout"])
@@ -475,8 +469,6 @@ def export_skill_policy(path_or_run, out_path, skill=None, checkpoint="best", re
     single-policy format of ``checkpoints.export_policy`` (what edubiped/policies/ holds); of a
     single-skill run (``skill`` None), that run's. Returns the size in bytes; CheckpointError in one
     line for a missing or unknown skill."""
-    from edubiped.rl import checkpoints
-
     path = find_checkpoint(path_or_run, checkpoint, results_dir)
     try:
         run = load_checkpoint(path)
@@ -523,8 +515,6 @@ def initialize_policies(trainer, sources, results_dir="results"):
     afresh): each of ``sources`` is ``POLICY=RUN``, RUN a single-skill run (or its ``.pt``) or a
     multi-skill run holding a policy of that name, e.g. ``walk=results/walk-3M``. Returns {policy:
     checkpoint path}; ConfigError or CheckpointError in one line for a bad entry."""
-    from edubiped.rl import checkpoints
-
     loaded = {}
     for text in ([sources] if isinstance(sources, str) else sources):
         name, sep, source = str(text).partition("=")

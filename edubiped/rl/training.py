@@ -35,18 +35,16 @@ from edubiped.rl.ppo import PPOTrainer
 from edubiped.rl.symmetry import symmetry_maps
 from edubiped.rl.runs import (RunError, Terminated, apply_threads, load_run_config, prune_step_checkpoints,
                               raise_terminated)
+from edubiped.envs import BipedVecEnv
+from edubiped.envs.toy import PointMassVecEnv
 
 
 # -- environments --------------------------------------------------------------------------------
 def _make_biped(num_agents, skill, env_config, seed, curriculum=None):
-    from edubiped.envs import BipedVecEnv
-
     return BipedVecEnv(num_agents=num_agents, skill=skill, config=env_config, seed=seed, curriculum=curriculum)
 
 
 def _make_toy(num_agents, skill, env_config, seed):
-    from edubiped.envs.toy import PointMassVecEnv
-
     return PointMassVecEnv(num_agents=num_agents, skill=skill, config=env_config, seed=seed)
 
 
