@@ -25,6 +25,9 @@ from edubiped.rl import checkpoints
 from edubiped.rl.checkpoints import CheckpointError, find_checkpoint
 
 MULTISKILL_SHIPPED = ("stand", "walk")  # the shipped multi-skill biped: both policies, in the skill keys' order
+#: Decisions in a live game's episode (the most env.episode_steps allows, hours): a player plays on
+#: until a fall or ``r``, where the training's time limit (1,000 decisions, 30 s) would end the game.
+LIVE_EPISODE_STEPS = 1_000_000
 
 
 class UnknownSkill(ConfigError):
@@ -42,13 +45,16 @@ class ZeroPolicy:
         return np.zeros(self.action_shape, dtype=np.float32)
 
 
-def env_factory(skill, policy_metadata, assist=False):
-    """make_env(render_mode) for BipedEnv, with the [env] table the policy was trained with; with
-    ``assist``, the Balance Assistant at its first lesson (full help), its forces drawn as arrows."""
+def env_factory(skill, policy_metadata, assist=False, episode_steps=None):
+    """make_env(render_mode) for BipedEnv, with the [env] table the policy was trained with (and
+    ``episode_steps``, if given); with ``assist``, the Balance Assistant at its first lesson (full
+    help), its forces drawn as arrows."""
     config = policy_metadata.get("config") or {}
     env_table = dict(config.get("env", {}))
     env_table.pop("skill", None)
     env_table.pop("num_agents", None)  # play drives one agent
+    if episode_steps is not None:
+        env_table["episode_steps"] = episode_steps
     curriculum = Curriculum(dict(config.get("curriculum", {}), enabled=True)) if assist else None
 
     extra = {"curriculum": curriculum} if assist else {}
@@ -86,7 +92,7 @@ def episode_steps_for(env_table, seconds):
     return max(int(resolved["episode_steps"]), needed)
 
 
-def multiskill_env_factory(policies, start_skill, assist=False, seconds=None):
+def multiskill_env_factory(policies, start_skill, assist=False, seconds=None, episode_steps=None):
     """make_env(render_mode) for the biped with every skill of ``policies`` driven by the player's
     speed axis (``edubiped.envs.player_env.PlayerSkillEnv``): a multi-skill run's env (its skills,
     [env] table, curricula with ``assist`` and timed switches), or for the shipped policies the
@@ -97,7 +103,7 @@ def multiskill_env_factory(policies, start_skill, assist=False, seconds=None):
     config = max(configs, key=lambda each: float((each.get("env") or {}).get("gait_period", 0.0)))
     if multiskill.is_multiskill(config):
         table = config["multiskill"]
-        episode_steps = episode_steps_for(config["env"], seconds) if seconds else None
+        episode_steps = episode_steps_for(config["env"], seconds) if seconds else episode_steps
 
         def make_env(render_mode):
             vec = multiskill.make_multiskill_env(config, num_agents=1, assisted=assist, episode_steps=episode_steps)
@@ -110,8 +116,8 @@ def multiskill_env_factory(policies, start_skill, assist=False, seconds=None):
 
     shared = ("skill", "num_agents") + PER_SKILL_ENV_KEYS  # each skill keeps its own reward and target
     env_table = {key: value for key, value in config.get("env", {}).items() if key not in shared}
-    if seconds:
-        env_table["episode_steps"] = episode_steps_for(env_table, seconds)
+    if seconds or episode_steps:
+        env_table["episode_steps"] = episode_steps_for(env_table, seconds) if seconds else episode_steps
     skills = tuple(policies)
 
     def make_env(render_mode):
@@ -129,13 +135,15 @@ def multiskill_env_factory(policies, start_skill, assist=False, seconds=None):
 class Playable:
     """What to play: ``make_env(render_mode)``, the ``policy`` of ``skill`` (the one to start in),
     ``policies`` by skill for a multi-skill biped (else None), the episodes' ``seconds`` (None: until
-    they end), whether a recording follows the default speed schedule, and ``notes`` for the player."""
+    they end), whether a recording follows the default speed schedule, the decisions of a live
+    episode (``LIVE_EPISODE_STEPS``; None: the env's), and ``notes`` for the player."""
     make_env: object
     policy: object
     skill: str
     policies: dict = None
     seconds: float = None
     default_schedule: bool = False
+    episode_steps: int = None
     notes: list = field(default_factory=list)
 
 
@@ -146,6 +154,7 @@ def choose(run=None, skill=None, assist=False, seconds=None, recording=False, sc
     its speeds are ``scripted``. CheckpointError for nothing at RUN, UnknownSkill (a ConfigError) for a skill the
     run does not have, ConfigError for an observation of another size, each in one line."""
     notes, default_schedule = [], False
+    live = None if recording or seconds is not None else LIVE_EPISODE_STEPS
     policies = load_multiskill(run) if run is not None else (shipped_multiskill() if skill is None else None)
     if run is None and policies is not None:
         notes.append("playing the shipped multi-skill biped (stand.pt and walk.pt): Up/Down start and stop it")
@@ -157,8 +166,8 @@ def choose(run=None, skill=None, assist=False, seconds=None, recording=False, sc
         if default_schedule and seconds is None:
             seconds = DEFAULT_SCHEDULE_SECONDS
         seconds = 10.0 if recording and seconds is None else seconds
-        playable = Playable(multiskill_env_factory(policies, skill, assist, seconds), policies[skill], skill,
-                            policies, seconds, default_schedule, notes)
+        playable = Playable(multiskill_env_factory(policies, skill, assist, seconds, live), policies[skill], skill,
+                            policies, seconds, default_schedule, live, notes)
     else:
         if run is None:
             shipped = checkpoints.shipped_policy_path(skill or "walk")
@@ -169,7 +178,8 @@ def choose(run=None, skill=None, assist=False, seconds=None, recording=False, sc
         metadata = getattr(policy, "metadata", {}) if policy is not None else {}
         skill = skill or metadata.get("skill") or "walk"
         seconds = 10.0 if recording and seconds is None else seconds
-        playable = Playable(env_factory(skill, metadata, assist), policy, skill, None, seconds, False, notes)
+        playable = Playable(env_factory(skill, metadata, assist, live), policy, skill, None, seconds, False, live,
+                            notes)
     probe = playable.make_env(None)
     try:
         if playable.policy is None:

@@ -237,3 +237,18 @@ def test_a_standing_biped_s_contact_arrows_are_shorter_than_the_biped(gl):
     assert len(lengths) == 2  # one arrow per foot, not one per contact point
     assert lengths.sum() == pytest.approx(FORCE_ARROW_BODY_WEIGHT_M, rel=0.3)
     assert lengths.max() < 0.5 * height and mesh_height < 0.5 * height
+
+
+def test_a_live_game_plays_on_past_the_training_time_limit():
+    """Live, an episode ends at a fall or the player's r, not at the training's 30 s; a recording keeps
+    its length (the default schedule's for the shipped pair)."""
+    from edubiped import playing
+    from edubiped.render.player import DEFAULT_SCHEDULE_SECONDS
+
+    for skill in (None, "walk"):  # the shipped pair, the shipped walk alone
+        live = playing.choose(skill=skill)
+        env = live.make_env(None)
+        assert live.episode_steps == playing.LIVE_EPISODE_STEPS == env.config["episode_steps"], skill
+    recorded = playing.choose(recording=True)
+    assert recorded.episode_steps is None and recorded.seconds == DEFAULT_SCHEDULE_SECONDS
+    assert recorded.make_env(None).config["episode_steps"] < playing.LIVE_EPISODE_STEPS

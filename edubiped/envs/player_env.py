@@ -38,6 +38,7 @@ class PlayerSkillEnv:
         self.target_speed = self.player_input.choose(1.0)[1]  # what play starts at: walking, 1 m/s
 
     skill = property(lambda self: str(self._vec.active_skills()[0]), doc="the active skill")
+    config = property(lambda self: self._vec.config, doc="the resolved env configuration (read-only)")
     q = property(lambda self: self._vec.scene.q[0])
 
     def reset(self, seed=None, options=None):
