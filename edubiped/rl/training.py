@@ -1,4 +1,5 @@
-"""Training runs on disk: the run folder, metrics.csv, checkpoints, resume, evaluation.
+"""Training runs on disk: the one training loop (``train_run``, for one skill or several), its
+checkpoints, resume and a run's evaluation (``evaluate_run``, over ``rl/evaluation.py``'s records).
 
 The run folder ``results/<run-id>/``::
 
@@ -10,7 +11,10 @@ The run folder ``results/<run-id>/``::
     plots/*.png            learning curves, made at the end (or by `edubiped plot`)
     .lock                  while a trainer holds the folder: its PID, host, start time (runlock.py)
 
-Every file is written whole or not at all (``edubiped.files``), so a run in progress can be read.
+Every file is written whole or not at all (``edubiped.files``), so a run in progress can be read. A
+multi-skill run (a ``[multiskill]`` table) writes the same folder, every policy in one checkpoint and
+a ``curriculum_<skill>.csv`` per skill (``rl/multiskill.py``); the folder's own helpers (its path,
+preparation, configuration, signals) are ``rl/runs.py``.
 
 The CLI in ``edubiped/cli/train.py`` is a thin layer over the functions here, so tests and notebooks can call
 them directly.
@@ -24,6 +28,8 @@ import torch
 
 from curriculum import Curriculum, CurriculumMonitor
 from edubiped import config as config_module
+from edubiped.envs import BipedVecEnv
+from edubiped.envs.toy import PointMassVecEnv
 from edubiped.files import RESUME_HINT, atomic_write_text
 from edubiped.rl.checkpoints import (add_clock_inputs, check_compatible, check_network, find_checkpoint,
                                      load_checkpoint, load_policy, save_checkpoint)
@@ -32,12 +38,9 @@ from edubiped.rl.events import EventMirror
 from edubiped.rl.metrics import MetricsLog, progress_line
 from edubiped.rl.multiskill import MultiSkillRun, is_multiskill
 from edubiped.rl.ppo import PPOTrainer
-from edubiped.rl.symmetry import symmetry_maps
 from edubiped.rl.runs import (RunError, Terminated, apply_threads, load_run_config, prune_step_checkpoints,
                               raise_terminated)
-from edubiped.envs import BipedVecEnv
-from edubiped.envs.toy import PointMassVecEnv
-
+from edubiped.rl.symmetry import symmetry_maps
 
 # -- environments --------------------------------------------------------------------------------
 def _make_biped(num_agents, skill, env_config, seed, curriculum=None):
