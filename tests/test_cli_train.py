@@ -213,6 +213,28 @@ def test_bench_train_json():
     data = json.loads(result.output)
     assert data["steps"] == 1024 and data["steps_per_second"] > 0
     assert {"rollout_seconds", "update_seconds"} <= set(data)
+    assert data["rollout_floor_seconds"] is None  # the toy env has no physics to time
+    assert data["update_gflop"] > 0 and data["matmul_gflops"] > 0 and data["update_floor_seconds"] > 0
+
+
+def test_the_update_floor_counts_every_linear_layer_forward_and_backward():
+    """6 B W per pass: a 1 x 8 network on the toy (4 inputs, 2 actions): actor 4x8 + 8x2 = 48 weights,
+    critic 4x8 + 8x1 = 40; one actor pass without the mirror loss, three with it."""
+    from edubiped.bench.train import update_flops
+    from edubiped.config import load_config
+    from edubiped.envs.toy import PointMassVecEnv
+    from edubiped.rl.ppo import PPOTrainer
+
+    config = load_config("stand", ["run.env=toy", "env.skill=reach", "ppo.num_layers=1", "ppo.hidden_units=8",
+                                   "ppo.buffer_size=256", "ppo.batch_size=64", "ppo.num_epoch=3"])
+    trainer = PPOTrainer(PointMassVecEnv(4, skill="reach"), dict(config["ppo"], symmetry_weight=0.0))
+    assert update_flops(trainer) == 3 * (256 // 64) * 64 * 6 * (48 + 40)
+
+    class Mirror:  # any mirror maps: the count needs only that there are some
+        pass
+
+    mirrored = PPOTrainer(PointMassVecEnv(4, skill="reach"), dict(config["ppo"], symmetry_weight=1.0), mirror=Mirror())
+    assert update_flops(mirrored) == 3 * (256 // 64) * 64 * 6 * (3 * 48 + 40)
 
 
 def test_short_training_on_the_biped(tmp_path):

@@ -58,6 +58,11 @@ def register(main, bench):
                    f"({result['num_agents']} agents, {result['network']} networks, "
                    f"{result['torch_threads']} torch and {result['numba_threads']} numba threads); per 20480 steps: "
                    f"rollout {result['rollout_seconds']:.2f} s, update {result['update_seconds']:.2f} s")
+        floor = result["rollout_floor_seconds"]
+        click.echo(f"  rollout floor (the physics alone): {'n/a' if floor is None else f'{floor:.2f} s'}; "
+                   f"update {result['update_gflop']:.0f} GFLOP at {result['update_gflops']:.0f} GFLOP/s, "
+                   f"floor {result['update_floor_seconds']:.2f} s at the {result['matmul_gflops']:.0f} GFLOP/s "
+                   "of a matrix product of its shapes")
 
 
 
