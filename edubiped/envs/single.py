@@ -54,11 +54,6 @@ class BipedEnv(gymnasium.Env):
             single["assist_forces"] = self._vec.assistant.applied[:1, 3:].copy()
         return single
 
-    @property
-    def config(self):
-        """The resolved env configuration (read-only; ``BipedVecEnv.config``)."""
-        return self._vec.config
-
     def reset(self, seed=None, options=None):
         super().reset(seed=seed)
         if seed is None and not getattr(self, "_seeded", False):
