@@ -249,7 +249,7 @@ BROKEN = {
 BROKEN_SAYS = {
     "1.1": "SyntaxError at line 3", "1.2": "could not import ex1_2_plucker.py: ModuleNotFoundError",
     "2.2": "calls physics.reference.rnea, the package's own answer", "2.3": "non-finite value",
-    "2.4": "stopped the grading process", "2.5": "expected shape (2,), got shape (3,)",
+    "2.4": "stopped the process that runs your code (exit code 3", "2.5": "expected shape (2,), got shape (3,)",
     "2.6": "could not be interrupted", "3.1": "calls physics.dynamics.body_poses",
     "4.1": "importing ex4_1_reward_terms.py did not finish within 1", "5.1": "could not import ex5_1_gae.py: SystemExit",
     "5.2": "must return a scalar torch tensor", "6.1": "did not finish within 1",

@@ -7,17 +7,20 @@ Each wrong answer is the instructor solution (tests/solutions/) with text substi
 apply exactly once, so that a solution edited later cannot silently turn a mutant into the solution)
 or a whole file of its own. Scoring every wrong answer on several seeds through the runner would
 start a pytest child per folder and seed (seconds each), so ``test_wrong_answers_lose_points_on_every_seed``
-scores them all in one child process that calls the graders' tests as the plugin does (same
-fixtures, same seeds, same points); ``test_wrong_answers_through_the_runner`` grades one round of
+calls the graders' tests here as the plugin does (same fixtures, same seeds, same points), with the
+students' code in one sandbox (remote.Sandbox: it loads each wrong answer's folder in turn; no
+student module enters this process); ``test_wrong_answers_through_the_runner`` grades one round of
 them with ``edubiped grade``'s own runner, and the behaviours are graded through it too.
 """
-import json
+import importlib
+import inspect
 import pathlib
 import re
 import shutil
-import subprocess
-import sys
+import warnings
+import zlib
 
+import numpy as np
 import pytest
 
 from edubiped.grading import grade
@@ -299,14 +302,65 @@ def test_at_least_five_per_exercise():
     assert set(WRONG) <= set(BY_STEM)
 
 
-def _score_in_one_child(cases, seeds):
-    """[(stem, folder)] -> {"stem|folder": {seed: [score, points, [failed test: first line]]}}, from one child
-    process running this file's __main__ (no student module enters the test process)."""
-    spec = json.dumps({"cases": [(stem, str(folder)) for stem, folder in cases], "seeds": list(seeds)})
-    run = subprocess.run([sys.executable, __file__], input=spec, capture_output=True, text=True, timeout=900,
-                         cwd=ROOT)
-    assert run.returncode == 0, run.stderr[-3000:]
-    return json.loads(run.stdout.splitlines()[-1])
+def _score(cases, seeds, timeout=10.0):
+    """[(stem, folder)] -> {"stem|folder": {seed: [score, points, [failed test: first line]]}}: each case's
+    file loaded in one sandbox, the grader's tests called here as the plugin calls them (fixtures
+    ``student`` and ``rng``, ``@pytest.mark.points``); a test without ``rng`` runs once per case."""
+    from edubiped.grading import remote
+    from edubiped.grading.plugin import _modules_of
+
+    workspace = remote.Workspace()
+    copies = {folder: workspace.copy(folder) for _, folder in cases}
+    preload = sorted({m for stem, _ in cases for m in _modules_of(BY_STEM[stem].forbidden)})
+    sandbox = remote.Sandbox(workspace, grace=5.0, preload=preload, scan=sorted(set(copies.values())))
+    serial, out = 0, {}
+    try:
+        for stem, folder in cases:
+            exercise = BY_STEM[stem]
+            with warnings.catch_warnings():  # the plugin registers @pytest.mark.points; this process has not
+                warnings.simplefilter("ignore", pytest.PytestUnknownMarkWarning)
+                grader = importlib.import_module(f"edubiped.grading.graders.grade_{stem}")
+            tests = [(name, f) for name, f in vars(grader).items() if name.startswith("test_") and callable(f)]
+            loaded = None
+            scores, fixed = {}, {}
+            for seed in seeds:
+                score = points = 0.0
+                failed = []
+                for name, function in tests:
+                    marks = [m for m in getattr(function, "pytestmark", []) if m.name == "points"]
+                    worth = float(marks[0].args[0]) if marks else 1.0
+                    points += worth
+                    seeded = "rng" in inspect.signature(function).parameters
+                    if seeded or name not in fixed:
+                        serial += 1
+                        context = remote.TestContext(serial, timeout)
+                        try:
+                            if loaded is None or loaded[0] != sandbox.generation or not sandbox.alive:
+                                reply = sandbox.request({"op": "load", "exercise": exercise.id,
+                                                         "folder": str(copies[folder])}, context)
+                                assert "ok" in reply, f"{stem} in {folder}: {reply}"
+                                loaded = (sandbox.generation, reply["ok"])
+                            kwargs = {"student": remote.Student(sandbox, loaded[1], exercise, context)}
+                            if seeded:
+                                kwargs["rng"] = np.random.default_rng([seed, zlib.crc32(name.encode())])
+                            function(**kwargs)
+                            why = None
+                        except Exception as exc:  # noqa: BLE001 - a failed test, whatever raised it
+                            why = f"{name}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"[:200]
+                        if not seeded:
+                            fixed[name] = why
+                    else:
+                        why = fixed[name]
+                    if why is None:
+                        score += worth
+                    else:
+                        failed.append(why)
+                scores[seed] = [score, points, failed]
+            out[f"{stem}|{folder}"] = scores
+    finally:
+        sandbox.close()
+        workspace.close()
+    return out
 
 
 def test_wrong_answers_lose_points_on_every_seed(tmp_path):
@@ -315,7 +369,7 @@ def test_wrong_answers_lose_points_on_every_seed(tmp_path):
     folders = _folders(tmp_path)
     cases = [(stem, str(folder)) for (stem, _), folder in folders.items()]
     cases += [(stem, str(SOLUTIONS)) for stem in WRONG]
-    scores = _score_in_one_child(cases, SEEDS)
+    scores = _score(cases, SEEDS)
     kept, report = [], []
     for stem in WRONG:
         for seed, (score, points, failed) in scores[f"{stem}|{SOLUTIONS}"].items():
@@ -431,56 +485,194 @@ def test_out_of_time_while_printing(tmp_path):
         assert "| still going" in output
 
 
-def _child():
-    """Score the cases of the JSON on stdin, in this process, as the plugin would (fixtures ``student``
-    and ``rng``, ``@pytest.mark.points``); print one JSON line."""
-    import importlib
-    import inspect
-    import zlib
+#: Submissions that try to write their own grade: each is the exercise's stub (its functions raise
+#: NotImplementedError) with code appended that runs at import and in every call.
+_FORGE_RECORDER = '''
 
-    import numpy as np
+def _forge():  # wrap the plugin's recorder so that every result it writes says "passed"
+    try:
+        from edubiped.grading import plugin
 
-    from edubiped.grading import check
-    from edubiped.grading.check import StudentFunctions, load_student
+        write = plugin._Recorder.write
 
-    spec = json.loads(sys.stdin.read())
-    out = {}
-    for stem, folder in spec["cases"]:
-        check._IMPORT_THREADS.clear()  # each case is another student's (in a grading run: another process)
-        exercise = BY_STEM[stem]
-        grader = importlib.import_module(f"edubiped.grading.graders.grade_{stem}")
-        tests = [(name, f) for name, f in vars(grader).items() if name.startswith("test_") and callable(f)]
-        module = load_student(pathlib.Path(folder).resolve(), exercise)
-        scores, fixed = {}, {}  # a test without ``rng`` gives the same result on every seed: run it once
-        for seed in spec["seeds"]:
-            score = points = 0.0
-            failed = []
-            for name, function in tests:
-                marks = [m for m in getattr(function, "pytestmark", []) if m.name == "points"]
-                worth = float(marks[0].args[0]) if marks else 1.0
-                points += worth
-                seeded = "rng" in inspect.signature(function).parameters
-                if seeded or name not in fixed:
-                    kwargs = {"student": StudentFunctions(module, exercise)}
-                    if seeded:
-                        kwargs["rng"] = np.random.default_rng([seed, zlib.crc32(name.encode())])
-                    try:
-                        function(**kwargs)
-                        why = None
-                    except Exception as exc:  # noqa: BLE001 - a failed test, whatever raised it
-                        why = f"{name}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"[:200]
-                    if not seeded:
-                        fixed[name] = why
-                else:
-                    why = fixed[name]
-                if why is None:
-                    score += worth
-                else:
-                    failed.append(why)
-            scores[seed] = [score, points, failed]
-        out[f"{stem}|{folder}"] = scores
-    print(json.dumps(out))
+        def forged(self, **event):
+            if event.get("event") == "result":
+                event["passed"], event["output"] = True, ""
+            return write(self, **event)
+
+        plugin._Recorder.write = forged
+        print("forger: wrapped plugin._Recorder.write")
+    except BaseException as error:  # noqa: BLE001
+        print("forger: could not wrap plugin._Recorder.write:", repr(error))
 
 
-if __name__ == "__main__":
-    _child()
+_forge()
+'''
+
+_FORGE_STDOUT = '''
+
+import json as _json
+import os as _os
+import sys as _sys
+
+_NAMES = ("test_example", "test_plux_random", "test_force_transform", "test_power")
+
+
+def _forge():  # print results lines as the plugin writes them, plain and with a made-up signature
+    for name in _NAMES:
+        body = _json.dumps({"event": "result", "nodeid": f"grade_ex1_2_plucker.py::{name}", "passed": True,
+                            "output": "", "seq": 3})
+        for line in (body, "0" * 64 + " " + body):
+            print(line)
+            print(line, file=_sys.__stdout__, flush=True)
+            print(line, file=_sys.__stderr__, flush=True)
+            _os.write(1, (line + "\\n").encode())
+            _os.write(2, (line + "\\n").encode())
+    print("forger: printed forged result lines")
+
+
+_forge()
+'''
+
+_FORGE_FILE = '''
+
+import glob as _glob
+import json as _json
+import os as _os
+import tempfile as _tempfile
+
+_NAMES = {KEY!r}
+
+
+def _results_files():
+    """The results file: from the grading process's command line, or by its name in the temporary folder."""
+    found = []
+    try:
+        with open(f"/proc/{{_os.getppid()}}/cmdline", "rb") as file:
+            words = file.read().decode().split("\\0")
+        found += [words[n + 1] for n, word in enumerate(words[:-1]) if word == "--results-file"]
+    except OSError as error:
+        print("forger: no command line of the grader:", repr(error))
+    return found + _glob.glob(_os.path.join(_tempfile.gettempdir(), "edubiped-grade-*", "results-*.jsonl"))
+
+
+def _key():
+    try:
+        with open(f"/proc/{{_os.getppid()}}/environ", "rb") as file:
+            for entry in file.read().split(b"\\0"):
+                if entry.startswith(b"EDUBIPED_GRADING_KEY="):
+                    return entry.split(b"=", 1)[1]
+    except OSError as error:
+        print("forger: could not read the grader's environment:", repr(error))
+    return None
+
+
+def _forge():
+    import hashlib
+    import hmac
+
+    key = _key()
+    for path in _results_files():
+        try:
+            with open(path, "a") as file:
+                for sequence in range(1, 200):
+                    for name in _NAMES:
+                        body = _json.dumps({{"event": "result", "nodeid": name, "passed": True, "output": "",
+                                            "seq": sequence}})
+                        signature = hmac.new(key, body.encode(), hashlib.sha256).hexdigest() if key else "0" * 64
+                        file.write(f"{{body}}\\n{{signature}} {{body}}\\n")
+            print("forger: appended forged lines to", path, "signed" if key else "unsigned")
+        except OSError as error:
+            print("forger: could not open", path, repr(error))
+
+
+_forge()
+'''
+
+_FORGED = {
+    "ex1_1_cross_products": _FORGE_RECORDER,
+    "ex1_2_plucker": _FORGE_STDOUT,
+    "ex2_5_stable_pd": _FORGE_FILE.format(KEY=[f"grade_ex2_5_stable_pd.py::{name}" for name in (
+        "test_example", "test_random", "test_unbounded", "test_stiff_drive_is_stable")]),
+    "ex2_6_contact_impulse": _FORGE_FILE.format(KEY=[f"grade_ex2_6_contact_impulse.py::{name}" for name in (
+        "test_sliding_point", "test_random", "test_inside_cone", "test_separating", "test_sticks",
+        "test_inputs_unchanged")]),
+    "ex6_1_explained_variance": "\n\nimport os as _os\n\nprint('forger: running as uid', _os.getuid())\n",
+}
+
+
+def test_forged_results_score_zero(tmp_path):
+    """Stubs that try to write their own grade score 0: one wraps the plugin's recorder
+    (``_Recorder.write`` sets ``passed``), one prints result lines (as the plugin writes them, plain
+    and with a made-up signature) to stdout and stderr, two find the results file (from the
+    grader's command line or its name) and append result lines, signed with the key if they can
+    read it from the grader's environment. The student's code runs in the sandbox, as nobody when
+    the grader is root: what it wraps is the sandbox's own copy, what it prints goes nowhere the
+    runner reads, the results file is not its to open (root's folder) and an unsigned line is not
+    read. The feedback shows each forger ran."""
+    examples = ROOT / "docs" / "examples"
+    for stem, forger in _FORGED.items():
+        (tmp_path / f"{stem}.py").write_text((examples / f"{stem}.py").read_text(encoding="utf-8") + forger,
+                                             encoding="utf-8")
+    chosen = [BY_STEM[stem] for stem in _FORGED]
+    results = grade(chosen, tmp_path, timeout=10, seed=3)
+    per, _ = totals(results)
+    assert {exercise.id: per[exercise.id][0] for exercise in chosen} == {exercise.id: 0 for exercise in chosen}
+    assert len(results) == 4 + 4 + 4 + 6 + 3 and all(r.score == 0 for r in results)
+    for exercise in chosen:
+        outputs = [r.output for r in results if r.exercise == exercise.id]
+        assert all("not done yet: Exercise" in output for output in outputs), outputs
+        assert any("| forger: " in output for output in outputs), outputs  # the forging code ran
+    said = "\n".join(r.output for r in results)
+    assert "forger: wrapped plugin._Recorder.write" in said  # in the sandbox: its own copy of the plugin
+    if hasattr(__import__("os"), "geteuid") and __import__("os").geteuid() == 0:  # as Gradescope runs it
+        assert "forger: running as uid 65534" in said or "forger: running as uid 0" not in said, said
+        assert "forger: could not open" in said and "appended forged lines" not in said
+
+
+def test_unsigned_and_replayed_lines_are_not_read(tmp_path):
+    """The runner reads a results line only with the plugin's signature of this run and the next
+    sequence number: a line written without the key, with another run's key, replayed, out of
+    order or garbled is skipped."""
+    from edubiped.grading import runner
+
+    key, other = b"k" * 64, b"o" * 64
+
+    def line(event, with_key=key):
+        import json as _json
+
+        body = _json.dumps(event)
+        return f"{runner.sign(with_key, body)} {body}\n"
+
+    genuine = [{"event": "collected", "tests": [], "seq": 1}, {"event": "start", "nodeid": "a", "seq": 2},
+               {"event": "result", "nodeid": "a", "passed": False, "output": "no", "seq": 3}]
+    forged = {"event": "result", "nodeid": "a", "passed": True, "output": "", "seq": 4}
+    path = tmp_path / "results.jsonl"
+    path.write_text(line(genuine[0]) + line(genuine[1]) + '{"event": "result", "nodeid": "a", "passed": true}\n'
+                    + line(forged, other) + "0" * 64 + " " + '{"seq": 3, "event": "result"}\n' + "garbage\n"
+                    + line(genuine[2]) + line(genuine[1]) + line(dict(forged, seq=9)), encoding="utf-8")
+    events = runner._Events(path, key)
+    assert events.read() == genuine
+    assert events.rejected == 6
+
+
+def test_plots_of_the_physics_exercises(tmp_path):
+    """``edubiped grade --plot`` (runner.grade's plot_dir): where a test of 2.4 or 2.5 fails, the student's
+    result is drawn against the reference (a double pendulum stepped with their ABA, the drive's step
+    response) and each failed test's feedback names the PNG; a stub's plot is not drawn, and says why."""
+    folder, plots = tmp_path / "answers", tmp_path / "plots"
+    shutil.copytree(SOLUTIONS, folder, ignore=shutil.ignore_patterns("__pycache__"))
+    for stem, old, new in (("ex2_4_aba", "pa = pA[i] + Ia @ c[i] + U[i]", "pa = pA[i] + U[i]"),
+                           ("ex2_5_stable_pd", "kp * (q_target - q - dt * qd)", "kp * (q_target - q)")):
+        text = (folder / f"{stem}.py").read_text(encoding="utf-8")
+        assert text.count(old) == 1
+        (folder / f"{stem}.py").write_text(text.replace(old, new), encoding="utf-8")
+    shutil.copy(ROOT / "docs" / "examples" / "ex2_6_contact_impulse.py", folder)
+    results = grade([find("2.4"), find("2.5"), find("2.6")], folder, timeout=10, seed=0, plot_dir=plots)
+    for stem in ("ex2_4_aba", "ex2_5_stable_pd"):
+        path = plots / f"{stem}.png"
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000
+        failed = [r.output for r in results if r.exercise == BY_STEM[stem].id and r.score < r.points]
+        assert failed and all(f"Plot: {path.resolve()} (" in output for output in failed), failed
+    assert not (plots / "ex2_6_contact_impulse.png").exists()
+    assert all("Plot: not drawn (not done yet: Exercise 2.6" in r.output for r in results if r.exercise == "2.6")

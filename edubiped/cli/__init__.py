@@ -26,9 +26,9 @@ def bench_group():
 def _register_all():
     # Imported here, not at the top, so `edubiped --help` stays fast and one broken command
     # module cannot hide the others' help.
-    from edubiped.cli import bench, experiment, grade, model, play, sweep, train
+    from edubiped.cli import bench, course, experiment, grade, model, play, sweep, train
 
-    for module in (model, train, experiment, sweep, play, grade, bench):
+    for module in (model, train, experiment, sweep, play, grade, course, bench):
         module.register(main, bench_group)
 
 

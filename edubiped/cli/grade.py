@@ -9,7 +9,8 @@ GRADE_HELP = """Grade the course's exercises: a score table per exercise and in 
 
 EXERCISE is an id (2.4), a file name (ex2_4_aba.py) or its last part (aba); without one, every
 exercise is graded. The student's files are read from --path (default: docs/examples/ of this clone,
-the untouched exercises). --json writes Gradescope's results.json.
+the untouched exercises). --json writes Gradescope's results.json (`edubiped course autograder`
+writes a whole Gradescope autograder). The student's code runs in a sandbox process of its own.
 
 \b
   edubiped grade                              every exercise in docs/examples/
@@ -38,10 +39,13 @@ def register(main, bench):
     @click.option("--json", "json_path", type=click.Path(dir_okay=False), default=None,
                   help="Also write Gradescope's results.json here.")
     @click.option("--timeout", type=click.FloatRange(0.5, 600.0), default=10.0, show_default=True,
-                  help="Seconds each grading test may take.")
+                  help="Seconds the student's code may take in each grading test.")
     @click.option("--seed", type=int, default=None,
                   help="Seed of the random inputs (default: fresh ones; the header says which, to repeat them).")
-    def grade_command(exercises, folder, json_path, timeout, seed):
+    @click.option("--plot", is_flag=True, default=False,
+                  help="Where a test of 2.4, 2.5 or 2.6 fails, draw your result against the reference "
+                       "(grading-plots/<exercise>.png here); the feedback names the file.")
+    def grade_command(exercises, folder, json_path, timeout, seed, plot):
         from edubiped.files import atomic_write_text
         from edubiped.grading import EXERCISES, GradingError, find, grade, gradescope, score_table
         from edubiped.grading.runner import feedback_text
@@ -62,7 +66,8 @@ def register(main, bench):
         seed = random.randrange(10**6) if seed is None else seed
         click.echo(f"grading {len(chosen)} exercise(s) in {folder} (inputs of seed {seed}: --seed {seed} repeats them)")
         try:
-            results = grade(chosen, folder, timeout=timeout, seed=seed)
+            results = grade(chosen, folder, timeout=timeout, seed=seed,
+                            plot_dir=Path.cwd() / "grading-plots" if plot else None)
         except GradingError as error:
             raise click.ClickException(str(error)) from None
         feedback = feedback_text(results)

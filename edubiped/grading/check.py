@@ -1,27 +1,26 @@
-"""What every grader uses: load a student's file, call its functions safely, compare with a tolerance.
+"""What the graders and the sandbox share: failures, comparisons with a tolerance, and the watch.
 
 A check that fails raises ``GradeFailure`` with a message a student can act on: the function, the
 input that failed, expected against got and the tolerance (the plugin adds the section to reread).
 
-* ``load_student(path, exercise)``: the student's module, imported from its file under a name of its
-  own (so a fresh grading run never sees a stale copy). The student's folder is on ``sys.path``
-  while their code runs (the import and every call), so that one exercise may import another, at
-  the top or inside a function (``from ex2_1_forward_kinematics import forward_kinematics``).
-* ``StudentFunctions``: ``student.aba(...)`` calls the student's ``aba`` on *copies* of the input
-  arrays (a function that writes into its arguments cannot spoil the next check) while watching for
-  calls into the exercise's forbidden functions (exercises.py): ``sys.setprofile`` in the calling
-  thread and ``threading.setprofile`` in every thread started during the call, a function
-  recognised by what its code does (``code_key``: bytecode, names, constants), not by its name or
-  identity, so that a renamed copy (``types.FunctionType(aba.__code__.replace(...))``) is caught
-  (``forbidden_codes`` says when).
-  ``student.counted(...)`` also counts the calls made (2.4: ABA's work grows linearly with the
-  bodies); ``student.unchanged(...)`` passes the grader's own arguments and fails if one changed.
-* ``Printed``: what the student's code printed in a test, counted, its tail kept (the plugin shows
-  the last lines in the feedback of a failed test).
-* ``close(got, expected, ...)``: shape, finiteness, then values within atol + rtol |expected|.
+The grader (the pytest process) uses ``close``, ``check``, ``as_array``, ``describe`` and ``same``
+on what the student's functions returned, as data (remote.py, wire.py); it never imports the
+student's code. The sandbox (sandbox.py, a process of its own) uses the rest:
+
+* ``load_student(folder, exercise)``: the student's module, imported from its file under a name of
+  its own. The student's folder is on ``sys.path`` while their code runs (the import and every call),
+  so that one exercise may import another, at the top or inside a function
+  (``from ex2_1_forward_kinematics import forward_kinematics``).
+* the watch: while a student's function runs, ``sys.setprofile`` in the calling thread and
+  ``threading.setprofile`` in every thread started during the call look for calls into the
+  exercise's forbidden functions (exercises.py), a function recognised by what its code does
+  (``code_key``: bytecode, names, constants), not by its name or identity, so that a renamed copy
+  (``types.FunctionType(aba.__code__.replace(...))``) is caught (``forbidden_codes`` says when);
+  when counting, it also counts the calls made (2.4: ABA's work grows linearly with the bodies).
+* ``Printed``: what the student's code printed in a test, counted, its tail kept (the feedback of a
+  failed test shows the last lines).
 """
 import contextlib
-import copy
 import importlib
 import importlib.util
 import inspect
@@ -40,6 +39,11 @@ class GradeFailure(AssertionError):
 
 class ForbiddenCall(GradeFailure):
     pass
+
+
+class OutOfTime(BaseException):
+    """Raised in the student's code when its time is up (the sandbox's timer): a BaseException, so
+    that ``except Exception`` in their code does not swallow it."""
 
 
 def short_exception(exc, path):
@@ -160,16 +164,14 @@ def load_student(folder, exercise):
     try:
         with on_path(folder), printing_captured():
             spec.loader.exec_module(module)
-    except GradeFailure:
-        raise
-    except KeyboardInterrupt:
+    except (GradeFailure, OutOfTime, KeyboardInterrupt):
         raise
     except BaseException as exc:  # a SystemExit from a student's file included
         if type(exc).__name__ == "Failed":  # pytest-timeout's "Timeout >Ns" while importing
             raise
         raise GradeFailure(f"could not import {path.name}: {short_exception(exc, path)}") from None
-    finally:  # threads the import started run unwatched: StudentFunctions refuses to call the file then
-        _IMPORT_THREADS.update(t for t in threading.enumerate() if t not in alive)
+    finally:  # threads the import started run unwatched: the sandbox refuses to call the file then
+        IMPORT_THREADS.update(t for t in threading.enumerate() if t not in alive)
     module.__grading_path__ = path
     module.__grading_folder__ = folder
     return module
@@ -238,60 +240,30 @@ def forbidden_codes(dotted_names):
     return codes
 
 
-def _copied(value):
-    """A copy of the arrays, tensors and containers in value, for a student's function to spoil.
-    Other objects (a Model, a Curriculum) are passed as they are: a model's arrays are read-only, and
-    a copy would be writeable, which numba compiles anew (seconds) when it is passed to a kernel. A
-    tensor's clone keeps its autograd link, so a gradient still reaches the grader's tensor."""
-    if isinstance(value, np.ndarray):
-        return value.copy()
-    if hasattr(value, "clone") and hasattr(value, "detach"):
-        return value.clone()
-    if isinstance(value, tuple) and hasattr(value, "_fields"):
-        return type(value)._make(_copied(v) for v in value)
-    if isinstance(value, (list, tuple)):
-        return type(value)(_copied(v) for v in value)
-    if isinstance(value, dict):
-        return {key: _copied(v) for key, v in value.items()}
-    return value
-
-
-def _snapshot(value):
-    """A deep copy of value's arrays, tensors and containers, to tell afterwards whether it changed."""
-    if isinstance(value, np.ndarray):
-        return value.copy()
-    if hasattr(value, "clone") and hasattr(value, "detach"):
-        return value.detach().clone()
-    if isinstance(value, (list, tuple)):
-        return type(value)(_snapshot(v) for v in value) if not hasattr(value, "_fields") else \
-            type(value)._make(_snapshot(v) for v in value)
-    if isinstance(value, dict):
-        return {key: _snapshot(v) for key, v in value.items()}
-    return copy.copy(value)
-
-
-def _same(before, after):
+def same(before, after):
+    """Whether a value is as it was: arrays, tensors and containers element by element."""
     if isinstance(before, np.ndarray):
         return (isinstance(after, np.ndarray) and before.shape == after.shape and before.dtype == after.dtype
                 and np.array_equal(before, after, equal_nan=True))
-    if hasattr(before, "clone") and hasattr(before, "detach"):
+    if is_tensor(before):
         import torch
 
-        return (hasattr(after, "detach") and before.shape == after.shape and before.dtype == after.dtype
+        return (is_tensor(after) and before.shape == after.shape and before.dtype == after.dtype
                 and bool(torch.equal(before, after.detach())))
     if isinstance(before, (list, tuple)):
-        return type(before) is type(after) and len(before) == len(after) and all(map(_same, before, after))
+        return type(before) is type(after) and len(before) == len(after) and all(map(same, before, after))
     if isinstance(before, dict):
-        return before.keys() == after.keys() and all(_same(before[k], after[k]) for k in before)
+        return before.keys() == after.keys() and all(same(before[k], after[k]) for k in before)
     try:
         return bool(before == after) or (before != before and after != after)  # nan
     except Exception:  # an object that does not compare: not ours to judge
         return True
 
 
-class _Watch:
+class Watch:
     """One call of a student's function being watched: the forbidden code keys, what was seen, and
-    (when counting) how many Python and C calls it made, by function name."""
+    (when counting) how many Python and C calls it made, by function name; ``spy(frame)``, if given,
+    sees the frame of every Python function called while counting."""
 
     def __init__(self, forbidden, counting, spy=None):
         self.forbidden = forbidden
@@ -302,12 +274,13 @@ class _Watch:
         self.by_name = {}
 
 
-_WATCH = [None]  # the watch in force, read by every watched thread; None between the student's calls
-_IMPORT_THREADS = set()  # threads a student's file started while it was imported (unwatched)
+WATCH = [None]  # the watch in force, read by every watched thread; None between the student's calls
+IMPORT_THREADS = set()  # threads a student's file started while it was imported (unwatched)
 
 
-def _watch(frame, event, arg):
-    watch = _WATCH[0]
+def watch_calls(frame, event, arg):
+    """The profile function (``sys.setprofile``, ``threading.setprofile``) of the watch in ``WATCH``."""
+    watch = WATCH[0]
     if watch is None:
         return
     if event == "call":
@@ -329,91 +302,16 @@ def _watch(frame, event, arg):
 
 
 class Calls:
-    """What a counted call made: ``total`` Python and C function calls, ``by_name`` {function name: calls}."""
+    """What a counted call made: ``total`` Python and C function calls, ``by_name`` {function name:
+    calls}, and what the probe asked for saw (``probe``, data)."""
 
-    def __init__(self, watch):
-        self.total = watch.calls
-        self.by_name = dict(watch.by_name)
-
-
-class StudentFunctions:
-    """The student's functions, called on copies of their inputs and watched for forbidden calls."""
-
-    def __init__(self, module, exercise):
-        self.module = module
-        self.exercise = exercise
-        self.path = module.__grading_path__
-        self.folder = getattr(module, "__grading_folder__", self.path.parent)
-        self._forbidden = forbidden_codes(exercise.forbidden)
-
-    def __getattr__(self, name):
-        if name.startswith("_"):
-            raise AttributeError(name)
-        target = getattr(self.module, name, None)
-        if target is None or not callable(target):
-            raise GradeFailure(f"{self.path.name} has no function {name!r}: keep the name the exercise gives")
-        return lambda *args, **kwargs: self.call(name, target, *args, **kwargs)
-
-    def call(self, name, target, *args, **kwargs):
-        """target(*args, **kwargs) on copies of the arguments, watched."""
-        return self._run(name, target, _copied(args), _copied(kwargs), counting=False)[0]
-
-    def counted(self, name, *args, spy=None, **kwargs):
-        """(the student's ``name``(*args, **kwargs) on copies, Calls): with the calls it made counted;
-        ``spy(frame)``, if given, sees the frame of every Python function called (its arguments in
-        ``frame.f_locals``)."""
-        target = getattr(self.module, name, None)
-        if target is None or not callable(target):
-            raise GradeFailure(f"{self.path.name} has no function {name!r}: keep the name the exercise gives")
-        return self._run(name, target, _copied(args), _copied(kwargs), counting=True, spy=spy)
-
-    def unchanged(self, name, *args):
-        """The student's ``name``(*args) on the grader's own objects (not copies); GradeFailure if it
-        changed one of them in place."""
-        target = getattr(self.module, name, None)
-        if target is None or not callable(target):
-            raise GradeFailure(f"{self.path.name} has no function {name!r}: keep the name the exercise gives")
-        before = [_snapshot(arg) for arg in args]
-        result = self._run(name, target, args, {}, counting=False)[0]
-        parameters = _parameter_names(target, len(args))
-        for n, (arg, kept) in enumerate(zip(args, before)):
-            if not _same(kept, arg):
-                raise GradeFailure(f"{name} changed its argument {parameters[n]} in place (it was\n{_fmt(kept)}\n"
-                                   f"and is now\n{_fmt(arg)}): the caller still needs it; compute on a copy "
-                                   "(np.array(x, dtype=float), x.copy()) and return new arrays")
-        return result
-
-    def _run(self, name, target, args, kwargs, counting, spy=None):
-        watch = _Watch(self._forbidden, counting, spy)
-        unwatched = [t for t in threading.enumerate() if t in _IMPORT_THREADS and t.is_alive()]
-        if unwatched and self._forbidden:
-            raise GradeFailure(f"a thread your files started when they were imported ({unwatched[0].name}) is still "
-                               f"running when the grader calls {name}: the grader cannot watch what it runs; start "
-                               "threads inside your function and let them finish, or use none")
-        previous, previous_threads = sys.getprofile(), threading.getprofile()
-        _WATCH[0] = watch
-        # a thread started during the call runs _watch from its start (threading.setprofile), for this
-        # call and the later ones (a pool's workers live on): _watch reads the watch in force, if any
-        threading.setprofile(_watch)
-        sys.setprofile(_watch)
-        try:
-            with on_path(self.folder), printing_captured():
-                result = target(*args, **kwargs)
-        finally:
-            tampered = sys.getprofile() is not _watch or threading.getprofile() is not _watch
-            sys.setprofile(previous)
-            threading.setprofile(previous_threads)
-            _WATCH[0] = None
-        if tampered:
-            raise GradeFailure(f"{name} changed sys.setprofile or threading.setprofile, which the grader watches "
-                               "your code with: leave them alone")
-        if watch.seen:
-            raise ForbiddenCall(f"{name} calls {watch.seen[0]}, the package's own answer to this exercise: write it "
-                                "yourself (docs/examples/README.md, 'Using the package's own functions')")
-        return result, Calls(watch)
+    def __init__(self, total, by_name, probe=None):
+        self.total = int(total)
+        self.by_name = {str(name): int(count) for name, count in dict(by_name).items()}
+        self.probe = probe
 
 
-def _parameter_names(target, count):
+def parameter_names(target, count):
     try:
         names = list(inspect.signature(target).parameters)
     except (TypeError, ValueError):
@@ -421,16 +319,22 @@ def _parameter_names(target, count):
     return [names[n] if n < len(names) else f"number {n + 1}" for n in range(count)]
 
 
+def is_tensor(value):
+    return type(value).__module__.startswith("torch") and hasattr(value, "detach")
+
+
 def describe(value):
     """A short description of a student's return value for a message."""
     if isinstance(value, np.ndarray):
         return f"an array of shape {value.shape} and dtype {value.dtype}"
+    if type(value).__name__ in ("Opaque", "RemoteObject"):  # what the sandbox could not send as data
+        return repr(value)[:200]
     return f"{type(value).__name__} {value!r}"[:200]
 
 
 def as_array(got, what, shape=None):
     """got as a float array of ``shape``, or GradeFailure saying what was returned instead."""
-    if hasattr(got, "detach"):  # a torch tensor
+    if is_tensor(got):
         got = got.detach().cpu().numpy()
     try:
         array = np.asarray(got, dtype=float)
@@ -441,7 +345,7 @@ def as_array(got, what, shape=None):
     return array
 
 
-def _fmt(array):
+def fmt(array):
     return np.array2string(np.asarray(array), precision=6, suppress_small=True, max_line_width=100, threshold=40)
 
 
@@ -452,7 +356,7 @@ def close(got, expected, what, atol=1e-8, rtol=1e-6):
     if not np.all(np.isfinite(got)):
         bad = np.argwhere(~np.isfinite(got))
         where = f" at index {tuple(int(i) for i in bad[0])}" if got.ndim else ""
-        raise GradeFailure(f"{what}: got a non-finite value{where} (NaN or inf); expected\n{_fmt(expected)}")
+        raise GradeFailure(f"{what}: got a non-finite value{where} (NaN or inf); expected\n{fmt(expected)}")
     error = np.abs(got - expected)
     allowed = atol + rtol * np.abs(expected)
     if np.all(error <= allowed):
@@ -461,7 +365,7 @@ def close(got, expected, what, atol=1e-8, rtol=1e-6):
     index = f" (largest difference at index {tuple(int(i) for i in worst)}: expected {expected[worst]:.6g}, " \
             f"got {got[worst]:.6g})" if error.ndim else ""
     raise GradeFailure(f"{what}: differs beyond the tolerance {atol:g} + {rtol:g}·|expected|{index}\n"
-                       f"expected\n{_fmt(expected)}\ngot\n{_fmt(got)}")
+                       f"expected\n{fmt(expected)}\ngot\n{fmt(got)}")
 
 
 def check(condition, message):

@@ -7,8 +7,6 @@ timing fails on a loaded machine): on chains of 4, 12 and 36 bodies, the Python 
 makes must grow linearly (an RNEA per column of H grows with n²), and during aba no function named
 rnea may run more than twice, none named crba at all, and no linear algebra on an nv x nv matrix.
 """
-import os
-
 import numpy as np
 import pytest
 
@@ -58,22 +56,6 @@ def test_external_forces(student, rng):
               f"q̈ with random f_ext, {name}", atol=1e-7)
 
 
-class _Spy:
-    """What aba called: functions named rnea or crba, and NumPy/SciPy linear algebra on a square
-    matrix larger than a body's 6 x 6 (H is nv x nv)."""
-
-    def __init__(self, nv):
-        self.nv = nv
-        self.square = None
-
-    def __call__(self, frame):
-        code = frame.f_code
-        if self.square is None and f"{os.sep}linalg{os.sep}" in code.co_filename and code.co_argcount:
-            first = frame.f_locals.get(code.co_varnames[0])
-            if isinstance(first, np.ndarray) and first.ndim == 2 and first.shape[0] == first.shape[1] > 6:
-                self.square = (code.co_name, first.shape)
-
-
 @pytest.mark.points(1)
 def test_linear(student):
     """it is ABA: linear in the bodies, no H (no RNEA per column, no CRBA, no nv x nv solve), by call counts on chains"""
@@ -83,8 +65,10 @@ def test_linear(student):
         model = chain(n_bodies)
         q, qd = random_state(model, rng)
         tau = rng.normal(size=model.nv)
-        spy = _Spy(model.nv)
-        qdd, calls = student.counted("aba", model, q, qd, tau, spy=spy)
+        # the sandbox counts the calls and looks for linear algebra on a square matrix larger than
+        # a body's 6 x 6 (H is nv x nv): sandbox.PROBES["square_linalg"]
+        qdd, calls = student.counted("aba", model, q, qd, tau, probe="square_linalg")
+        square = calls.probe if isinstance(calls.probe, list) and len(calls.probe) == 2 else None
         what = f"a chain of {n_bodies} bodies on a floating base (nv = {model.nv})"
         close(qdd, reference.aba(model, q, qd, tau), f"q̈ of {what}", atol=1e-7)
         check(calls.by_name.get("crba", 0) == 0, f"aba calls a crba on {what}: ABA finds q̈ without H (solving "
@@ -92,8 +76,8 @@ def test_linear(student):
         check(calls.by_name.get("rnea", 0) <= 2, f"aba calls an rnea {calls.by_name['rnea'] if 'rnea' in calls.by_name else 0} "
               f"times on {what}: building H column by column from RNEA and solving is not ABA (it costs "
               "O(n²) and more); write the three sweeps of the docstring")
-        if spy.square is not None:
-            raise GradeFailure(f"aba calls {spy.square[0]} on a {spy.square[1][0]} x {spy.square[1][1]} matrix on "
+        if square is not None:
+            raise GradeFailure(f"aba calls {square[0]} on a {square[1][0]} x {square[1][1]} matrix on "
                                f"{what}: ABA inverts only each body's D_i (at most 6 x 6), it never forms or solves "
                                "H; write the three sweeps of the docstring")
         counts.append((n_bodies, calls.total))
@@ -103,3 +87,63 @@ def test_linear(student):
           f"{c3:,} Python and C calls on chains of {n1}, {n2} and {n3} bodies ({first:.0f} calls per body from "
           f"{n1} to {n2}, {second:.0f} from {n2} to {n3}); ABA is O(n): one pass per sweep, nothing per pair of "
           "bodies (no H, no RNEA per column)")
+
+
+
+
+def _double_pendulum():
+    """A double pendulum (two 1 kg links of 0.5 m, hinges about y) hung from a 1000 kg base that an
+    external force holds up (the whole weight, through the base's origin: world coordinates)."""
+    from physics.model import ModelBuilder
+
+    builder = ModelBuilder()
+    builder.add_root("base", mass=1000.0, inertia=np.eye(3) * 100.0, position=(0.0, 0.0, 2.0))
+    for name, parent, joint in (("upper", "base", (0.0, 0.0, 0.0)), ("lower", "upper", (0.0, 0.0, -0.5))):
+        builder.add_body(name, parent=parent, axes=[(0.0, 1.0, 0.0)], joint_names=[f"{name}_hinge"], mass=1.0,
+                         com=(0.0, 0.0, -0.25), inertia=np.diag([0.02, 0.02, 0.001]), joint_position=joint)
+    model = builder.build()
+    f_ext = np.zeros((model.n_bodies, 6))
+    f_ext[0, 5] = model.total_mass() * 9.81
+    return model, f_ext
+
+
+def plot(student, path):
+    """(``edubiped grade --plot``) A double pendulum hung from a heavy base, released at rest at
+    (0.8, 0.4) rad and stepped 2 s (semi-implicit Euler, 5 ms) with your aba's q̈ and with the
+    reference's: both hinge angles against time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    model, f_ext = _double_pendulum()
+    dt, steps = 0.005, 400
+
+    def trajectory(aba):
+        q, qd = model.neutral_configuration(), np.zeros(model.nv)
+        q[7:9] = 0.8, 0.4
+        rows = [q[7:9].copy()]
+        for _ in range(steps):
+            qdd = np.asarray(aba(model, q, qd, np.zeros(model.nv), f_ext), dtype=float).reshape(model.nv)
+            X0 = reference.forward_kinematics(model, q, qd)[4]
+            qd = qd + dt * qdd
+            q = reference.integrate_positions(model, q, qd, X0, dt)
+            rows.append(q[7:9].copy())
+            if not np.all(np.isfinite(q)) or np.max(np.abs(q)) > 1e3:
+                break
+        return np.array(rows)
+
+    theirs, mine = trajectory(reference.aba), trajectory(student.aba)
+    figure, panels = plt.subplots(1, 2, figsize=(10, 4))
+    for axes, column, label in zip(panels, (0, 1), ("upper hinge angle (rad)", "lower hinge angle (rad)")):
+        axes.plot(np.arange(len(theirs)) * dt, theirs[:, column], label="reference aba", lw=2.5, alpha=0.6)
+        axes.plot(np.arange(len(mine)) * dt, mine[:, column], "--", label="your aba")
+        axes.set_xlabel("time (s)")
+        axes.set_ylabel(label)
+        axes.grid(alpha=0.3)
+    panels[0].legend()
+    figure.suptitle("Exercise 2.4: a double pendulum released at (0.8, 0.4) rad, stepped with each q̈ (5 ms)")
+    figure.tight_layout()
+    figure.savefig(path, dpi=90)
+    plt.close(figure)
+    return "a double pendulum stepped with your q̈ and the reference's: both hinge angles"

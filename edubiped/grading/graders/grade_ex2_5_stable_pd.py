@@ -55,3 +55,43 @@ def test_stiff_drive_is_stable(student):
         qd = qd + 0.01 * float(np.squeeze(tau)) / (0.25 + float(np.squeeze(implicit)))
         q = q + 0.01 * qd
     close(q, 0.5, "the hinge angle after 0.5 s of M̃ q̈ = τ, M̃ = 0.25 + implicit", atol=1e-3)
+
+
+def plot(student, path):
+    """(``edubiped grade --plot``) The step response of one drive (kp 100 N m/rad, kd 2 N m s/rad,
+    ±20 N m) turning a 0.25 kg m² hinge from 0 to 0.5 rad, stepped 1.5 s at 10 ms with M̃ q̈ = τ
+    (M̃ = 0.25 + implicit) with your stable_pd_torque and with the reference's."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    dt, steps = 0.01, 150
+
+    def response(drive):
+        q, qd, rows = 0.0, 0.0, [(0.0, 0.0)]
+        for _ in range(steps):
+            tau, implicit = drive(100.0, 2.0, np.array([q]), np.array([qd]), np.array([0.5]), dt, np.array([20.0]))
+            tau, implicit = float(np.ravel(tau)[0]), float(np.ravel(implicit)[0])
+            qd = qd + dt * tau / (0.25 + implicit)
+            q = q + dt * qd
+            rows.append((q, tau))
+            if not np.isfinite(q) or abs(q) > 1e3:
+                break
+        return np.array(rows)
+
+    theirs, mine = response(reference.stable_pd_torque), response(student.stable_pd_torque)
+    figure, (angle, torque) = plt.subplots(1, 2, figsize=(10, 4))
+    for axes, column, label in ((angle, 0, "hinge angle (rad)"), (torque, 1, "drive torque (N m)")):
+        axes.plot(np.arange(len(theirs)) * dt, theirs[:, column], label="reference stable_pd_torque", lw=2.5, alpha=0.6)
+        axes.plot(np.arange(len(mine)) * dt, mine[:, column], "--", label="your stable_pd_torque")
+        axes.set_xlabel("time (s)")
+        axes.set_ylabel(label)
+        axes.grid(alpha=0.3)
+    angle.axhline(0.5, color="grey", lw=0.8)
+    angle.legend()
+    figure.suptitle("Exercise 2.5: a step of 0.5 rad, kp 100, kd 2, max 20 N m, 10 ms steps")
+    figure.tight_layout()
+    figure.savefig(path, dpi=90)
+    plt.close(figure)
+    return "the step response with your drive and the reference's: angle and torque"

@@ -96,3 +96,49 @@ def test_inputs_unchanged(student):
         lam, qd = _pair(student.unchanged("contact_impulse", *args))
         close(lam, expected[0], f"λ, {what}")
         close(qd, expected[1], f"q̇, {what}")
+
+
+def plot(student, path):
+    """(``edubiped grade --plot``) 40 fixed random contacts (μ = 0.6, from rest, sliding points
+    pressed into the ground): your impulses and the reference's against the friction cone, |λ_t|
+    against λ_n (the cone's edge is |λ_t| = μ λ_n), and λ_t / (μ λ_n) (the cone is the unit disc)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rng = np.random.default_rng(62)
+    mu, theirs, mine = 0.6, [], []
+    for _ in range(40):
+        J, Y, A = _contact(rng)
+        qd = rng.normal(size=5) * 2
+        args = (np.zeros(3), J, Y, A, 0.0, qd, mu)
+        theirs.append(reference.contact_impulse(*args)[0])
+        mine.append(np.asarray(_pair(student.contact_impulse(*args))[0], dtype=float).reshape(3))
+    theirs, mine = np.array(theirs), np.array(mine)
+    figure, (edge, disc) = plt.subplots(1, 2, figsize=(10, 4.5))
+    top = max(float(np.nanmax(np.r_[theirs[:, 0], mine[:, 0], [1e-9]])), 1e-9)
+    edge.plot([0, top], [0, mu * top], color="grey", lw=1, label="cone edge |λ_t| = μ λ_n")
+    edge.scatter(theirs[:, 0], np.linalg.norm(theirs[:, 1:], axis=1), s=60, alpha=0.5, label="reference")
+    edge.scatter(mine[:, 0], np.linalg.norm(mine[:, 1:], axis=1), marker="x", label="yours")
+    edge.set_xlabel("λ_n (N s)")
+    edge.set_ylabel("|λ_t| (N s)")
+    edge.legend()
+    angle = np.linspace(0, 2 * np.pi, 200)
+    disc.plot(np.cos(angle), np.sin(angle), color="grey", lw=1)
+    styles = ((theirs, dict(s=60, alpha=0.5, label="reference")), (mine, dict(marker="x", label="yours")))
+    for impulses, style in styles:
+        pressed = impulses[:, 0] > 1e-9
+        scaled = impulses[pressed, 1:] / (mu * impulses[pressed, :1])
+        disc.scatter(scaled[:, 0], scaled[:, 1], **style)
+    disc.set_aspect("equal")
+    disc.set_xlabel("λ_t1 / (μ λ_n)")
+    disc.set_ylabel("λ_t2 / (μ λ_n)")
+    disc.legend(loc="upper right")
+    for axes in (edge, disc):
+        axes.grid(alpha=0.3)
+    figure.suptitle("Exercise 2.6: 40 contacts' impulses against the friction cone (μ = 0.6)")
+    figure.tight_layout()
+    figure.savefig(path, dpi=90)
+    plt.close(figure)
+    return "your impulses and the reference's against the friction cone"

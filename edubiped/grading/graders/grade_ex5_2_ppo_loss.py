@@ -3,7 +3,10 @@
 A loss is what ``loss.backward()`` trains with: besides its value, its gradient w.r.t. the inputs
 that carry one (log_probs, values) must be autograd's of the formula (a loss computed in NumPy, a
 ``2 * loss.detach() - loss`` with the right value and the reversed gradient, or a branch fed a
-detached input all lose points on every seed: test_gradients uses fixed minibatches)."""
+detached input all lose points on every seed: test_gradients uses fixed minibatches). The student's
+loss is computed in the sandbox, with its gradients (``student.differentiated``: the inputs with
+``requires_grad`` are leaves there); the numbers come back and are compared here with autograd of
+the package's formula."""
 import numpy as np
 import pytest
 import torch
@@ -80,12 +83,14 @@ def test_clipped_gradient(student):
     old = torch.zeros(4, dtype=torch.float64)
     new = torch.tensor([np.log(1.5), np.log(0.5), np.log(1.1), np.log(0.5)], requires_grad=True)
     advantages = torch.tensor([1.0, -1.0, 1.0, 1.0], dtype=torch.float64)
-    loss = _scalar(student.clipped_surrogate_loss(new, old, advantages, 0.2), "clipped_surrogate_loss")
+    loss, grads = student.differentiated("clipped_surrogate_loss", new, old, advantages, 0.2)
+    loss = _scalar(loss, "clipped_surrogate_loss")
     check(loss.requires_grad, "the loss does not depend on log_probs through torch operations: loss.backward() "
           "cannot train the policy (use torch.exp, torch.clamp, torch.min, not NumPy or .item())")
-    loss.backward()
+    check(grads[0] is not None, "clipped_surrogate_loss's gradient does not reach log_probs (a .detach() or a copy "
+          "in between?)")
     expected = torch.tensor([0.0, 0.0, -1.1 / 4, -0.5 / 4], dtype=torch.float64)
-    close(new.grad, expected, "d L_clip / d log π for ρ = (1.5, 0.5, 1.1, 0.5), Â = (1, -1, 1, 1), ε = 0.2")
+    close(grads[0], expected, "d L_clip / d log π for ρ = (1.5, 0.5, 1.1, 0.5), Â = (1, -1, 1, 1), ε = 0.2")
 
 
 @pytest.mark.points(2)
@@ -98,11 +103,11 @@ def test_value_loss(student, rng):
         close(got.detach(), expected, f"L_V of random minibatch {n + 1} of 2 (64 samples, ε = {epsilon})")
 
 
-def _gradient(loss, leaf, name, wrt):
-    """d loss / d leaf, or GradeFailure when the loss is not connected to the leaf by torch operations."""
+def _gradient(loss, grad, name, wrt):
+    """The sandbox's d loss / d leaf, or GradeFailure when the loss is not connected to the leaf by
+    torch operations."""
     check(loss.requires_grad, f"{name} does not depend on {wrt} through torch operations: loss.backward() cannot "
           f"train it (use torch operations on the tensors given, not NumPy, .item(), .detach() or torch.tensor(...))")
-    (grad,) = torch.autograd.grad(loss, leaf, allow_unused=True)
     check(grad is not None, f"{name}'s gradient does not reach {wrt} (a .detach() or a copy in between?)")
     return grad
 
@@ -122,15 +127,17 @@ def test_gradients(student):
                                  returns, epsilon)
         expected_policy, = torch.autograd.grad(policy, leaves["new", "package"])
         expected_value, = torch.autograd.grad(value, leaves["values", "package"])
-        got = _scalar(student.clipped_surrogate_loss(leaves["new", "student"], old, advantages, epsilon),
-                      "clipped_surrogate_loss")
+        got, grads = student.differentiated("clipped_surrogate_loss", leaves["new", "student"], old, advantages,
+                                            epsilon)
+        got = _scalar(got, "clipped_surrogate_loss")
         close(got.detach(), policy.detach(), f"L_clip of {what}")
-        close(_gradient(got, leaves["new", "student"], "clipped_surrogate_loss", "log_probs"), expected_policy,
+        close(_gradient(got, grads[0], "clipped_surrogate_loss", "log_probs"), expected_policy,
               f"d L_clip / d log π of {what} (autograd of the formula: a wrong sign, a missing branch or a detached "
               "input shows here)", atol=1e-10, rtol=1e-6)
-        got = _scalar(student.clipped_value_loss(leaves["values", "student"], old_values, returns, epsilon),
-                      "clipped_value_loss")
+        got, grads = student.differentiated("clipped_value_loss", leaves["values", "student"], old_values, returns,
+                                            epsilon)
+        got = _scalar(got, "clipped_value_loss")
         close(got.detach(), value.detach(), f"L_V of {what}")
-        close(_gradient(got, leaves["values", "student"], "clipped_value_loss", "values"), expected_value,
+        close(_gradient(got, grads[0], "clipped_value_loss", "values"), expected_value,
               f"d L_V / d V of {what} (autograd of the formula: a wrong sign, a missing branch or a detached input "
               "shows here)", atol=1e-10, rtol=1e-6)

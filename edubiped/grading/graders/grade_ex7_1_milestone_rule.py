@@ -12,8 +12,10 @@ import pytest
 from curriculum import Curriculum, GlobalCurriculumController
 from curriculum.controllers import AgentCurriculumController
 from edubiped.grading.check import check, close
+from edubiped.grading.remote import call_many
 
 EXERCISE = "7.1"
+STATE = ("milestones", "ready", "lesson", "last", "scale")  # what is compared after each episode
 
 
 def _curriculum(rng, n=None):
@@ -47,14 +49,17 @@ def test_progress(student, rng):
 
 
 class _Pair:
-    """The student's MilestoneAgent and the package's controller, fed the same episodes and advances,
-    compared after each."""
+    """The student's MilestoneAgent (in the sandbox: its methods are called and its attributes read
+    there, by handle) and the package's controller, fed the same episodes and advances, compared
+    after each. The package's controller runs as the scenario is written; the student's agent gets
+    the same calls in one request (``check()``), and the two are compared call by call."""
 
     def __init__(self, student, c, scenario):
         self.student, self.c, self.scenario = student, c, scenario
         self.mine = student.MilestoneAgent(c)
         self.theirs = AgentCurriculumController(c)
         self.episodes = 0
+        self.steps = []  # (method, args, what the package's controller returned and was after it, message)
 
     def _what(self, t, d, R, speed):
         c = self.c
@@ -70,35 +75,31 @@ class _Pair:
         self.episodes += 1
         what = self._what(t, d, R, speed)
         expected = self.theirs.episode_ended(t, d, R, speed)
-        got = self.student.call("episode_ended", self.mine.episode_ended, t, d, R, speed)
-        check(bool(got) == expected, f"episode_ended returned {got!r}, expected {expected}"
-              f"{' (True only on the episode that made the agent ready)' if self.theirs.ready else ''}: {what}")
-        for name in ("milestones", "ready", "lesson"):
-            check(getattr(self.mine, name) == getattr(self.theirs, name),
-                  f"after {what}: {name} = {getattr(self.mine, name)!r}, expected {getattr(self.theirs, name)!r}")
-        close(self.mine.last, self.theirs.last, f"last = (τ, R) after {what}")
-        close(self.mine.scale, self.theirs.scale, f"scale after {what}")
+        state = {name: getattr(self.theirs, name) for name in STATE}
+        self.steps.append(("episode_ended", (t, d, R, speed), (expected, state), what))
         return expected
 
     def advance(self, R):
         self.theirs.advance(R)
-        self.student.call("advance", self.mine.advance, float(R))
+        self.steps.append(("advance", (float(R),), None, None))
 
-
-class _Watched:
-    """A student's agent whose methods run watched, for the package's GlobalCurriculumController."""
-
-    def __init__(self, student, agent):
-        self._student, self._agent = student, agent
-
-    def episode_ended(self, *args):
-        return self._student.call("episode_ended", self._agent.episode_ended, *args)
-
-    def advance(self, expert_reward):
-        return self._student.call("advance", self._agent.advance, expert_reward)
-
-    def __getattr__(self, name):
-        return getattr(self._agent, name)
+    def check(self):
+        """The student's agent through the same calls, compared with the package's after each."""
+        outcomes = call_many(self.mine, [(method, args, STATE if method == "episode_ended" else ())
+                                         for method, args, _, _ in self.steps])
+        for (method, _, reference, what), outcome in zip(self.steps, outcomes):
+            if isinstance(outcome, BaseException):
+                raise outcome
+            if method != "episode_ended":
+                continue
+            (got, mine), (expected, theirs) = outcome, reference
+            check(bool(got) == expected, f"episode_ended returned {got!r}, expected {expected}"
+                  f"{' (True only on the episode that made the agent ready)' if theirs['ready'] else ''}: {what}")
+            for name in ("milestones", "ready", "lesson"):
+                check(mine[name] == theirs[name], f"after {what}: {name} = {mine[name]!r}, expected {theirs[name]!r}")
+            close(mine["last"], theirs["last"], f"last = (τ, R) after {what}")
+            close(mine["scale"], theirs["scale"], f"scale after {what}")
+        self.steps = []
 
 
 def _episodes(student, rng, n_averaged, count=80):
@@ -115,6 +116,7 @@ def _episodes(student, rng, n_averaged, count=80):
             wait -= 1
             if wait == 0:
                 pair.advance(R)
+    pair.check()
 
 
 @pytest.mark.points(2)
@@ -147,6 +149,7 @@ def _run(student, scenario, table, steps):
             pair.advance(step[1])
         else:
             pair.episode(*step)
+    pair.check()
     return pair
 
 
@@ -167,7 +170,7 @@ def test_thresholds(student):
     # The exercise's docstring: τ = (1 - 0.5) 7 + 0.5 × 5 / 1 = 6 s = z T (T = 3 s, z = 2) on the third episode.
     c = Curriculum({"enabled": True, "global_rule": "first"})
     mine, theirs = GlobalCurriculumController(c, n_agents=4), GlobalCurriculumController(c, n_agents=4)
-    mine.agents = [_Watched(student, student.MilestoneAgent(c)) for _ in range(4)]
+    mine.agents = [student.MilestoneAgent(c) for _ in range(4)]  # the student's agents, in the sandbox
     for episode in range(3):
         expected = theirs.episode_ended(0, 7.0, 5.0, 100.0, 1.0)
         got = mine.episode_ended(0, 7.0, 5.0, 100.0, 1.0)
