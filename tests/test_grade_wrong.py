@@ -13,6 +13,7 @@ student module enters this process); ``test_wrong_answers_through_the_runner`` g
 them with ``edubiped grade``'s own runner, and the behaviours are graded through it too.
 """
 import importlib
+import importlib.util
 import inspect
 import pathlib
 import re
@@ -265,6 +266,53 @@ def compute_gae(*args):
            "    pvar = sum((float(v) - pm) ** 2 for v in predictions) / (n - 1)\n"
            "    return cov * cov / (variance * pvar)\n")]),
     ],
+    "ex1_1_cross_products": [
+        ("crf = -crm(v) (the transpose missed)", [("return -crm(v).T", "return -crm(v)")]),
+        ("ω and v_O read from the wrong halves of v", [("skew(v[:3]), skew(v[3:])", "skew(v[3:]), skew(v[:3])")]),
+        ("crm's v_O× in the upper-right block (crm transposed)",
+         [("[[omega, np.zeros((3, 3))], [v_origin, omega]]", "[[omega, v_origin], [np.zeros((3, 3)), omega]]")]),
+    ],
+    "ex1_2_plucker": [
+        ("the lower-left block -r× (E missing)", [("[-E @ skew(r), E]", "[-skew(r), E]")]),
+        ("X* = Xᵀ", [("    return np.block([[E, lower_left], [np.zeros((3, 3)), E]])", "    return X.T")]),
+    ],
+    "ex2_1_forward_kinematics": [
+        ("the parent's velocity not transformed (the wrong frame)",
+         [("v[i] = Xup[i] @ v[parent] + vJ", "v[i] = v[parent] + vJ")]),
+        ("X0 = X0(parent) Xup (the wrong order)", [("X0[i] = Xup[i] @ X0[parent]", "X0[i] = X0[parent] @ Xup[i]")]),
+    ],
+    "ex2_2_rnea": [
+        ("the velocity-product term v×* I v missing", [(" + crf(v[i]) @ t.inertia[i] @ v[i]", "")]),
+        ("the bias acceleration c missing", [("S[i] @ qdd[dofs] + c[i]", "S[i] @ qdd[dofs]")]),
+    ],
+    "ex2_3_crba": [
+        ("the model's inertias changed in place (no copy)", [("Ic = np.array(t.inertia, dtype=float)", "Ic = t.inertia")]),
+        ("only the lower triangle of H filled", [("            H[dofs(j), dofs(i)] = S[j].T @ F\n", "")]),
+        ("F carried up with the parent's Xup (off by one)",
+         [("            F = Xup[j].T @ F\n            j = t.parent[j]\n",
+           "            j = t.parent[j]\n            F = Xup[j].T @ F\n")]),
+    ],
+    "ex2_5_stable_pd": [
+        ("damping +kd q̇ (a sign error)", [("- kd * qd\n", "+ kd * qd\n")]),
+        ("the implicit term dt kd only (no dt² kp)", [("dt * (kd + dt * kp))", "dt * kd)")]),
+        ("the saturated torque without its sign", [("np.sign(tau) * max_torque", "max_torque")]),
+    ],
+    "ex3_1_leg_kinematics": [
+        ("the pelvis position left out", [("np.array(q[0:3], dtype=float)", "np.zeros(3)")]),
+        ("the joint angle's sign flipped",
+         [("rotation(t.joint_axis[i], q[t.q_index[i]])", "rotation(t.joint_axis[i], -q[t.q_index[i]])")]),
+        ("the quaternion read as (x, y, z, w)",
+         [("w, u = quat[0], np.asarray(quat[1:], dtype=float)", "w, u = quat[3], np.asarray(quat[:3], dtype=float)")]),
+    ],
+    "ex4_1_reward_terms": [
+        ("height a reward, not a penalty (the sign missed)", [("return -max(0.0,", "return max(0.0,")]),
+        ("limb without abs (a negative rate rewards)",
+         [("0.1 * abs(s.hip_pitch_velocity[k, 0] + s.hip_pitch_velocity[k, 1]))",
+           "0.1 * (s.hip_pitch_velocity[k, 0] + s.hip_pitch_velocity[k, 1]))")]),
+        ("limb not capped at 0.5",
+         [("-min(0.5, 0.1 * abs(s.hip_pitch_velocity[k, 0] + s.hip_pitch_velocity[k, 1]))",
+           "-0.1 * abs(s.hip_pitch_velocity[k, 0] + s.hip_pitch_velocity[k, 1])")]),
+    ],
 }
 
 
@@ -295,11 +343,18 @@ def _folders(tmp_path):
 
 
 def test_at_least_five_per_exercise():
-    """Five wrong answers or more for each exercise these holes were found in."""
+    """Five wrong answers or more for each exercise these holes were found in, and for every exercise
+    with test_grade.py's MISTAKES counted in."""
     for stem in ("ex7_1_milestone_rule", "ex5_2_ppo_loss", "ex2_4_aba", "ex2_6_contact_impulse", "ex5_1_gae",
                  "ex6_1_explained_variance"):
         assert len(WRONG[stem]) >= 5, stem
     assert set(WRONG) <= set(BY_STEM)
+    spec = importlib.util.spec_from_file_location("_test_grade_mistakes", ROOT / "tests" / "test_grade.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)  # test_grade.py's MISTAKES, without importing it as a test module
+    counts = {stem: len(WRONG.get(stem, [])) + len(module.MISTAKES.get(stem, [])) for stem in BY_STEM}
+    short = {stem: n for stem, n in counts.items() if n < 5}
+    assert not short, f"exercises with fewer than five wrong answers: {short}"
 
 
 def _score(cases, seeds, timeout=10.0):
