@@ -127,17 +127,14 @@ def test_gradients(student):
                                  returns, epsilon)
         expected_policy, = torch.autograd.grad(policy, leaves["new", "package"])
         expected_value, = torch.autograd.grad(value, leaves["values", "package"])
-        got, grads = student.differentiated("clipped_surrogate_loss", leaves["new", "student"], old, advantages,
-                                            epsilon)
-        got = _scalar(got, "clipped_surrogate_loss")
-        close(got.detach(), policy.detach(), f"L_clip of {what}")
-        close(_gradient(got, grads[0], "clipped_surrogate_loss", "log_probs"), expected_policy,
-              f"d L_clip / d log π of {what} (autograd of the formula: a wrong sign, a missing branch or a detached "
-              "input shows here)", atol=1e-10, rtol=1e-6)
-        got, grads = student.differentiated("clipped_value_loss", leaves["values", "student"], old_values, returns,
-                                            epsilon)
-        got = _scalar(got, "clipped_value_loss")
-        close(got.detach(), value.detach(), f"L_V of {what}")
-        close(_gradient(got, grads[0], "clipped_value_loss", "values"), expected_value,
-              f"d L_V / d V of {what} (autograd of the formula: a wrong sign, a missing branch or a detached input "
-              "shows here)", atol=1e-10, rtol=1e-6)
+        for name, symbol, wrt, args, expected, expected_grad in (
+                ("clipped_surrogate_loss", "L_clip", ("log_probs", "log π"),
+                 (leaves["new", "student"], old, advantages), policy, expected_policy),
+                ("clipped_value_loss", "L_V", ("values", "V"), (leaves["values", "student"], old_values, returns),
+                 value, expected_value)):
+            got, grads = student.differentiated(name, *args, epsilon)
+            got = _scalar(got, name)
+            close(got.detach(), expected.detach(), f"{symbol} of {what}")
+            close(_gradient(got, grads[0], name, wrt[0]), expected_grad,
+                  f"d {symbol} / d {wrt[1]} of {what} (autograd of the formula: a wrong sign, a missing branch or a "
+                  "detached input shows here)", atol=1e-10, rtol=1e-6)
