@@ -117,7 +117,15 @@ ENV_KEYS = {
     "skill": (str, "walk", None, "a skill name such as \"walk\" or \"stand\""),
     "num_agents": (int, 8, _in(1, 4096), "an int in [1, 4096]"),
     "target_velocity": (object, 1.0, _speed_or_range,
-                        "m/s along +x: a number in [-3, 3], or [low, high] to draw one per episode"),
+                        "m/s along the commanded heading (+x when nothing turns): a number in [-3, 3], or "
+                        "[low, high] to draw one per episode (and at each new command, env.command_interval)"),
+    "turn_rate": (object, None, lambda x: x is None or _speed_or_range(x),
+                  "rad/s, the commanded heading's turn rate (counter-clockwise seen from above): a number in "
+                  "[-3, 3], or [low, high] to draw one as target_velocity; unset: no turning and no turn_rate "
+                  "in the observation"),
+    "command_interval": (float, 0.0, _in(0.0, 3600.0),
+                         "seconds in [0, 3600]: the mean time between new commands drawn within an episode "
+                         "(each wait uniform in [0.5, 1.5] times it); 0 = one command per episode"),
     "decision_period": (int, 6, _in(1, 100), "an int in [1, 100] (physics steps per action)"),
     "physics_dt": (float, 0.005, _in(0.0, 0.01, low_open=True),
                    "seconds in (0, 0.01] (the biped is stable up to 8 ms under random targets)"),

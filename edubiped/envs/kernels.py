@@ -5,6 +5,7 @@
 termination rules, and ``reward_kernel`` sums the reward terms (``edubiped.envs.rewards``).
 ``restart_kernel`` starts new episodes.
 """
+import math
 from collections import namedtuple
 
 import numpy as np
@@ -12,7 +13,7 @@ from numba import njit, prange
 
 import physics
 from edubiped.envs import rewards
-from edubiped.envs.observations import AT, POSE, observation_workspace, observe_agent
+from edubiped.envs.observations import AT, POSE, follow_command, observation_workspace, observe_agent
 from physics.compile import no_refcount_jit
 from physics.model import Tree
 
@@ -41,6 +42,7 @@ DecisionRules = namedtuple("DecisionRules", [
     "height_threshold", "episode_seconds",  # m, s: read by the reward terms
     "swing_seconds",  # s: the air time a step should last (the air_time and gait_contact terms)
     "gait_period",  # s: the gait clock's stride period (0 = no clock, and no gait_clock observed)
+    "turn_at",  # where the observation holds the commanded turn rate (-1: it does not)
     # the skills' reward compositions (rewards.skill_weight_tables): the union of their terms
     # (positions in TERMS), and per skill the union rows of its terms, their weights, their count
     "term_positions", "skill_term_rows", "skill_term_weights", "skill_term_counts",
@@ -64,16 +66,19 @@ DecisionOutput = namedtuple("DecisionOutput", [
     "touchdown_air_time",  # (N, 2) s: per foot, how long it was in the air if it touched down now, else 0
     "hip_pitch_velocity",  # (N, 2) rad/s
     "clock_time",  # (N,) s on the gait clock (rewards.gait_phase): since the episode began or the skill switched
+    "path_lateral",  # (N,) m: the pelvis' drift off the commanded path, across the commanded heading
+    "yaw_rate",  # (N,) rad/s: the pelvis' angular velocity about the vertical (as the policy sees it)
 ])
 
 @njit(cache=True)
 def restart_kernel(tree_fields, agents, start_noise, q, v, body_contact, rules_fields, drive_target,
                    external_force, history, steps, episode_return, last_touchdown, feet_before, foot_air_time,
-                   push_left, target, obs, pose):
+                   push_left, target, turn, command, obs, pose):
     """Start the episodes of ``agents``, already reset in the scene to the ready stance at rest:
     add ``start_noise[k]`` (joint angles, rad, then rates, rad/s) to the actuated joints, PD targets
-    at the middle of the action ranges, no push, the start position all through ``history``, no
-    step, return or touchdown yet; then observe them (``obs``, ``pose``)."""
+    at the middle of the action ranges, no push, the start position all through ``history``, the
+    commanded path from there along +x, no step, return or touchdown yet; then observe them
+    (``obs``, ``pose``)."""
     tree, rules = Tree(*tree_fields), DecisionRules(*rules_fields)
     workspace = observation_workspace(tree, rules.bodies.shape[0])
     low, high = rules.action_low, rules.action_high
@@ -92,8 +97,9 @@ def restart_kernel(tree_fields, agents, start_noise, q, v, body_contact, rules_f
         last_touchdown[k] = -1
         feet_before[k] = False
         foot_air_time[k] = 0.0
+        command[k, 0], command[k, 1], command[k, 2] = 0.0, q[k, 0], q[k, 1]
         observe_agent(tree, workspace, q[k], v[k], body_contact[k], rules, history[k], steps[k], 0, target[k],
-                       obs[k], pose[k])
+                      command[k], turn[k], obs[k], pose[k])
 
 
 @njit(cache=True)
@@ -159,10 +165,11 @@ def _fell(pelvis_height, torso_up, non_foot_contact, rules, skill):
 
 @no_refcount_jit
 def _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace, blown_up_row, q, v, status,
-                   body_contact, history, steps, target, last_touchdown, feet_before, foot_air_time, obs, pose, agent_skill,
-                   switch_step):
+                   body_contact, history, steps, target, turn, command, last_touchdown, feet_before, foot_air_time, obs,
+                   pose, agent_skill, switch_step):
     """After the physics of a decision, for agents first..last-1: count the decision, record the
-    pelvis position in ``history``, observe (``obs``, ``pose``), detect touchdowns, apply the
+    pelvis position in ``history``, advance the commanded path (``follow_command``), observe (``obs``,
+    ``pose``), detect touchdowns, apply the
     termination rules and the time limit, and gather what the reward terms read (``out``, a
     DecisionOutput). A blown-up agent (status not OK) keeps its last good observation and is
     truncated, not terminated: not its fault (``reward_kernel`` gives it reward 0)."""
@@ -181,10 +188,15 @@ def _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace
         for i in range(window):  # one decision older, the newest position last
             history[k, i, 0], history[k, i, 1] = history[k, i + 1, 0], history[k, i + 1, 1]
         history[k, window, 0], history[k, window, 1] = q[k, 0], q[k, 1]
+        follow_command(command[k], turn[k], q[k, 0], q[k, 1], rules.control_dt)
         row = blown_up_row if unstable[k] else obs[k]  # a blown-up agent's observation goes to scratch
         average_velocity[k, 0], average_velocity[k, 1] = observe_agent(
-            tree, workspace, q[k], v[k], body_contact[k], rules, history[k], steps[k], clock_steps, target[k], row,
-            pose[k])
+            tree, workspace, q[k], v[k], body_contact[k], rules, history[k], steps[k], clock_steps, target[k],
+            command[k], turn[k], row, pose[k])
+        heading_cos, heading_sin = math.cos(command[k, 0]), math.sin(command[k, 0])
+        out.path_lateral[k] = (-heading_sin * (pose[k, POSE.pelvis_position] - command[k, 1])
+                               + heading_cos * (pose[k, POSE.pelvis_position + 1] - command[k, 2]))
+        out.yaw_rate[k] = row[AT.body_angular_velocity + 2]  # the pelvis' ω_z: heading axes keep world z
         for side in range(2):  # the rates as the policy sees them (float32)
             hip_pitch_velocity[k, side] = row[AT.joint_velocity + hip_pitch[side]]
         left, right = body_contact[k, left_foot], body_contact[k, right_foot]
@@ -204,39 +216,39 @@ def _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace
 
 @njit(cache=True)
 def finish_agents_kernel(first, last, tree_fields, rules_fields, out_fields, q, v, status, body_contact,
-                         history, steps, target, last_touchdown, feet_before, foot_air_time, obs, pose, agent_skill,
-                         switch_step):
+                         history, steps, target, turn, command, last_touchdown, feet_before, foot_air_time, obs, pose,
+                         agent_skill, switch_step):
     """``_finish_agents`` for agents first..last-1 with a fresh workspace: it allocates nothing
     itself, so it runs without Numba's reference counting (``physics.compile``)."""
     workspace = observation_workspace(Tree(*tree_fields), DecisionRules(*rules_fields).bodies.shape[0])
     _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace, np.empty(obs.shape[1], obs.dtype),
-                   q, v, status, body_contact, history, steps, target, last_touchdown, feet_before, foot_air_time, obs, pose,
-                   agent_skill, switch_step)
+                   q, v, status, body_contact, history, steps, target, turn, command, last_touchdown, feet_before,
+                   foot_air_time, obs, pose, agent_skill, switch_step)
 
 
 @njit(cache=True, parallel=True)
 def finish_agents_parallel_kernel(n_chunks, tree_fields, rules_fields, out_fields, q, v, status, body_contact,
-                                  history, steps, target, last_touchdown, feet_before, foot_air_time, obs, pose, agent_skill,
-                                  switch_step):
+                                  history, steps, target, turn, command, last_touchdown, feet_before, foot_air_time, obs,
+                                  pose, agent_skill, switch_step):
     """``finish_agents_kernel`` for all agents, in ``n_chunks`` chunks spread over numba's threads.
     Compiled only when first used with several agents and threads, as the physics' parallel stepper."""
     n = q.shape[0]
     for chunk in prange(n_chunks):
         finish_agents_kernel(chunk * n // n_chunks, (chunk + 1) * n // n_chunks, tree_fields, rules_fields,
-                             out_fields, q, v, status, body_contact, history, steps, target, last_touchdown,
-                             feet_before, foot_air_time, obs, pose, agent_skill, switch_step)
+                             out_fields, q, v, status, body_contact, history, steps, target, turn, command,
+                             last_touchdown, feet_before, foot_air_time, obs, pose, agent_skill, switch_step)
 
 
 @njit(cache=True)
-def reward_kernel(rules_fields, out_fields, actions, target, pose, episode_return, agent_skill):
+def reward_kernel(rules_fields, out_fields, actions, target, turn, pose, episode_return, agent_skill):
     """The reward of every agent for the decision ``finish_agents_kernel`` judged, by the reward
     composition of its active skill (``edubiped.envs.rewards``; 0 for a blown-up agent), written to
     ``out`` and added to ``episode_return``. Returns how many agents' episodes ended."""
     rules, out = DecisionRules(*rules_fields), DecisionOutput(*out_fields)
     state = rewards.RewardState(
-        average_velocity=out.average_velocity, target_velocity=target, pelvis_up=pose[:, POSE.pelvis_up],
-        torso_up=pose[:, POSE.torso_up], pelvis_forward=pose[:, POSE.pelvis_forward],
-        pelvis_height=pose[:, POSE.pelvis_position + 2], pelvis_lateral=pose[:, POSE.pelvis_position + 1],
+        average_velocity=out.average_velocity, target_velocity=target, yaw_rate=out.yaw_rate, turn_rate=turn,
+        pelvis_up=pose[:, POSE.pelvis_up], torso_up=pose[:, POSE.torso_up], pelvis_forward=pose[:, POSE.pelvis_forward],
+        pelvis_height=pose[:, POSE.pelvis_position + 2], pelvis_lateral=out.path_lateral,
         feet_contact=out.feet_contact, touchdown_alternates=out.touchdown_alternates,
         touchdown_air_time=out.touchdown_air_time, swing_seconds=rules.swing_seconds, gait_period=rules.gait_period,
         hip_pitch_velocity=out.hip_pitch_velocity, actions=actions, time_alive=out.time, clock_time=out.clock_time,

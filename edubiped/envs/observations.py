@@ -22,13 +22,18 @@ from physics.spatial import velocity_at_point
 #: The observation, part by part: (name, size, meaning, frame, units). The one source: the slices,
 #: the offsets the kernels write at (``AT``) and the table in docs/environment.md derive from it.
 #: "heading" = world axes turned by the pelvis' yaw, so the observation does not change when the
-#: biped turns about the vertical. To add a part: add its row here and write it in ``_observe_body``
+#: biped turns about the vertical. "command" = world axes turned by the commanded heading ψ̂, which
+#: starts each episode at 0 (facing +x) and turns at the commanded turn rate; the commanded path
+#: starts at the pelvis and follows ψ̂ (``follow_command``). With no turn commanded these are the
+#: world's axes and the forward axis. To add a part: add its row here and write it in ``_observe_body``
 #: (or ``observe_agent``) at ``AT.<name>``; a test checks that every part is written.
 N_BODIES = len(BODY_NAMES)
 OBSERVATION_LAYOUT = [
     ("pelvis_height", 1, "pelvis origin height above the ground", "world", "m"),
-    ("pelvis_lateral", 1, "pelvis y: distance off the forward axis", "world", "m"),
-    ("heading", 2, "cos and sin of the pelvis yaw", "world", "1"),
+    ("pelvis_lateral", 1, "distance of the pelvis off the commanded path, across the commanded heading "
+     "(pelvis y when nothing turns)", "command", "m"),
+    ("heading", 2, "cos and sin of the pelvis yaw from the commanded heading (the pelvis yaw when nothing "
+     "turns)", "command", "1"),
     ("pelvis_gravity", 3, "unit gravity direction as seen by the pelvis (which way is down)", "pelvis", "1"),
     ("torso_gravity", 3, "unit gravity direction as seen by the torso", "torso", "1"),
     ("body_position", 3 * (N_BODIES - 1), f"centre of mass of {', '.join(BODY_NAMES[1:])} relative to the "
@@ -40,41 +45,80 @@ OBSERVATION_LAYOUT = [
     ("joint_rotation", N_ACTUATED, "each joint angle normalised to its limits, -1 at lower, +1 at upper (paper α)",
      "joint", "1"),
     ("joint_velocity", N_ACTUATED, "each joint's angular rate", "joint", "rad/s"),
-    ("average_velocity", 2, "pelvis x, y velocity averaged over the last velocity_window physics steps "
-     "(paper v̄)", "world", "m/s"),
-    ("target_velocity", 1, "the speed to match along +x (paper v̂)", "world", "m/s"),
+    ("average_velocity", 2, "pelvis velocity along and across the commanded heading, averaged over the last "
+     "velocity_window physics steps (paper v̄)", "command", "m/s"),
+    ("target_velocity", 1, "the commanded speed along the commanded heading (paper v̂)", "command", "m/s"),
     ("ground_contact", N_BODIES, "1 if the body pressed on the ground during the last decision (paper G), "
      "pelvis first", "-", "1"),
 ]
 OBSERVATION_SIZE = sum(size for _, size, _, _, _ in OBSERVATION_LAYOUT)
-#: The one optional part, after the others: only with a gait clock (``env.gait_period`` > 0), so that
-#: policies trained without one keep their observation. The phase φ = t / P mod 1 (t the time since
-#: the episode began or the skill last switched, P the period) is what the ``gait_contact`` reward
-#: term reads: the left foot swings for φ in [0, swing_seconds / P), the right foot half a period later.
+#: The optional parts, after the others and in this order, each only where the env has it, so that
+#: policies trained without one keep their observation:
+#: - the gait clock (``env.gait_period`` > 0): the phase φ = t / P mod 1 (t the time since the
+#:   episode began or the skill last switched, P the period) is what the ``gait_contact`` reward term
+#:   reads: the left foot swings for φ in [0, swing_seconds / P), the right foot half a period later;
+#: - the commanded turn rate (``env.turn_rate`` set): the rate at which the commanded heading turns.
 CLOCK_PART = ("gait_clock", 2, "sin and cos of the gait clock's phase 2π t / gait_period, t since the "
               "episode began or the skill last switched (only with env.gait_period > 0)", "-", "1")
+TURN_PART = ("turn_rate", 1, "the commanded turn rate of the heading, counter-clockwise seen from above "
+             f"(only with env.turn_rate set; at {OBSERVATION_SIZE} without a gait clock)", "world", "rad/s")
+OPTIONAL_PARTS = (CLOCK_PART, TURN_PART)
 CLOCK_AT = OBSERVATION_SIZE  # where the clock's sin and cos lie, when there is one
 CLOCK_SLICE = slice(CLOCK_AT, CLOCK_AT + CLOCK_PART[1])
 
 
-def observation_size(gait_period):
-    """The observation's length: ``OBSERVATION_SIZE``, and 2 more with a gait clock (period > 0 s)."""
-    return OBSERVATION_SIZE + (CLOCK_PART[1] if gait_period > 0.0 else 0)
+def observation_parts(gait_clock, turning):
+    """The optional parts an observation has, in order: the clock with ``gait_clock``, the turn
+    rate with ``turning``."""
+    return [part for part, present in zip(OPTIONAL_PARTS, (gait_clock, turning)) if present]
+
+
+def observation_size(gait_period, turning=False):
+    """The observation's length: ``OBSERVATION_SIZE``, 2 more with a gait clock (period > 0 s) and 1
+    more with a commanded turn rate."""
+    return OBSERVATION_SIZE + sum(part[1] for part in observation_parts(gait_period > 0.0, turning))
+
+
+def parts_of_size(n):
+    """(gait clock, turn rate): which optional parts an observation of length ``n`` has; ValueError in
+    one line for a length no biped observation has."""
+    for gait_clock in (False, True):
+        for turning in (False, True):
+            if OBSERVATION_SIZE + sum(p[1] for p in observation_parts(gait_clock, turning)) == n:
+                return gait_clock, turning
+    raise ValueError(f"an observation of {n} values is not the biped's ({OBSERVATION_SIZE} values, 2 more "
+                     "with a gait clock, 1 more with a turn rate)")
+
+
+def optional_starts(gait_clock, turning):
+    """{name: first index} of the optional parts an observation has."""
+    starts, at = {}, OBSERVATION_SIZE
+    for name, size, *_ in observation_parts(gait_clock, turning):
+        starts[name] = at
+        at += size
+    return starts
 
 
 def fit_observation(obs, obs_dim):
-    """``obs`` (..., n) as a policy of ``obs_dim`` inputs reads it: unchanged when n = obs_dim; without
-    the gait clock for a policy trained without one (obs_dim = OBSERVATION_SIZE, n = that + 2: the
-    clock is the last part, so a stand policy that never saw a clock acts in the walk's env);
-    otherwise ValueError in one line."""
+    """``obs`` (..., n) as a policy of ``obs_dim`` inputs reads it: unchanged when n = obs_dim; else
+    without the optional parts the policy never saw (a stand trained without a gait clock acts in
+    the walk's env, a walk trained without turning in a turning one); ValueError in one line where
+    the policy reads a part this observation lacks."""
     n = obs.shape[-1]
     if n == obs_dim:
         return obs
-    if obs_dim == OBSERVATION_SIZE and n == OBSERVATION_SIZE + CLOCK_PART[1]:
-        return obs[..., :OBSERVATION_SIZE]
-    raise ValueError(f"the policy observes {obs_dim} values, this observation has {n}: make its env with the "
-                     f"env.gait_period it was trained with ({OBSERVATION_SIZE} values without a gait clock, "
-                     f"{OBSERVATION_SIZE + CLOCK_PART[1]} with one)")
+    mine, theirs = parts_of_size(n), parts_of_size(obs_dim)
+    missing = [part[0] for part, have, need in zip(OPTIONAL_PARTS, mine, theirs) if need and not have]
+    if missing:
+        raise ValueError(f"the policy observes {obs_dim} values, this observation has {n}: it lacks "
+                         f"{' and '.join(missing)}; make the env with the env.gait_period and env.turn_rate "
+                         "the policy was trained with")
+    starts = optional_starts(*mine)
+    columns = list(range(OBSERVATION_SIZE))
+    for part, need in zip(OPTIONAL_PARTS, theirs):
+        if need:
+            columns += range(starts[part[0]], starts[part[0]] + part[1])
+    return obs[..., columns]
 
 
 def _slices(layout):
@@ -94,9 +138,9 @@ AT = namedtuple("ObservationStart", list(OBSERVATION_SLICES))(*(part.start for p
 def observation_table():
     """The observation layout as a Markdown table (docs/environment.md holds a copy; a test checks)."""
     rows = ["| index | name | meaning | frame | units |", "|---|---|---|---|---|"]
-    starts = dict(OBSERVATION_SLICES, gait_clock=CLOCK_SLICE)
-    for name, size, meaning, frame, units in OBSERVATION_LAYOUT + [CLOCK_PART]:
-        start = starts[name].start
+    starts = dict({name: part.start for name, part in OBSERVATION_SLICES.items()}, **optional_starts(True, True))
+    for name, size, meaning, frame, units in OBSERVATION_LAYOUT + list(OPTIONAL_PARTS):
+        start = starts[name]
         index = f"{start}" if size == 1 else f"{start}-{start + size - 1}"
         rows.append(f"| {index} | {name} | {meaning} | {frame} | {units} |")
     return "\n".join(rows)
@@ -109,7 +153,8 @@ POSE_LAYOUT = [
     ("pelvis_velocity", 3, "pelvis origin velocity x, y, z (world, m/s)"),
     ("pelvis_up", 1, "z component of the pelvis' up axis (1 upright)"),
     ("torso_up", 1, "z component of the torso's up axis"),
-    ("pelvis_forward", 1, "x component of the pelvis' forward axis (1 facing +x)"),
+    ("pelvis_forward", 1, "the pelvis' forward axis along the commanded heading (1 facing it; the x component "
+     "when nothing turns)"),
 ]
 POSE_SLICES = _slices(POSE_LAYOUT)
 POSE_SIZE = sum(size for _, size, _ in POSE_LAYOUT)
@@ -127,10 +172,11 @@ def observation_workspace(tree, n_bodies):
 
 
 @njit(cache=True, inline="always")
-def _observe_body(tree, workspace, q, v, rules, out, pose):
+def _observe_body(tree, workspace, q, v, rules, command, out, pose):
     """Fill one agent's observation parts that come from its configuration q and velocity v (all
-    but ``average_velocity``, ``target_velocity`` and ``ground_contact``, from the episode's
-    bookkeeping: ``observe_agent``), and its ``pose`` row."""
+    but ``average_velocity``, ``target_velocity``, ``ground_contact`` and the optional parts, from
+    the episode's bookkeeping: ``observe_agent``), and its ``pose`` row. ``command``: the agent's
+    (ψ̂, path x, path y), the commanded heading (rad) and a point of the commanded path (m)."""
     data, com, com_velocity, omega = workspace
     forward_kinematics_kernel(tree, data, q, v)
     # Scalar indexing into arrays bound once: slices and lookups inside the loops would each cost
@@ -141,10 +187,12 @@ def _observe_body(tree, workspace, q, v, rules, out, pose):
     pelvis, torso = bodies[0], bodies[1]
     yaw = math.atan2(R_world[pelvis, 1, 0], R_world[pelvis, 0, 0])
     c, s = math.cos(yaw), math.sin(yaw)
+    # the commanded heading ĥ = (cos ψ̂, sin ψ̂) and its left n̂ = (-sin ψ̂, cos ψ̂): the commanded axes
+    hc, hs = math.cos(command[0]), math.sin(command[0])
     out[AT.pelvis_height] = p_world[pelvis, 2]
-    out[AT.pelvis_lateral] = p_world[pelvis, 1]
-    out[AT.heading] = c
-    out[AT.heading + 1] = s
+    out[AT.pelvis_lateral] = -hs * (p_world[pelvis, 0] - command[1]) + hc * (p_world[pelvis, 1] - command[2])
+    out[AT.heading] = c * hc + s * hs  # cos(ψ - ψ̂)
+    out[AT.heading + 1] = s * hc - c * hs  # sin(ψ - ψ̂)
     for r in range(3):  # gravity direction -ẑ in body coordinates: -(row 2 of R)
         out[AT.pelvis_gravity + r] = -R_world[pelvis, 2, r]
         out[AT.torso_gravity + r] = -R_world[torso, 2, r]
@@ -170,7 +218,7 @@ def _observe_body(tree, workspace, q, v, rules, out, pose):
         body_v[pelvis], p_world[pelvis])  # the pelvis origin's velocity
     pose[POSE.pelvis_up] = R_world[pelvis, 2, 2]
     pose[POSE.torso_up] = R_world[torso, 2, 2]
-    pose[POSE.pelvis_forward] = R_world[pelvis, 0, 0]
+    pose[POSE.pelvis_forward] = R_world[pelvis, 0, 0] * hc + R_world[pelvis, 1, 0] * hs
 
 
 @njit(cache=True, inline="always")
@@ -192,12 +240,32 @@ def _average_velocity(history, steps, window, control_dt):
     return (history[window, 0] - oldest[0]) / span, (history[window, 1] - oldest[1]) / span
 
 
+@njit(cache=True, inline="always")
+def follow_command(command, turn, x, y, dt):
+    """Advance one agent's commanded path by a decision of ``dt`` s: the heading ψ̂ = command[0]
+    turns by ω̂ dt (``turn``, rad/s), then the path's point (command[1], command[2]) moves along the
+    new heading ĥ to the pelvis' foot point on it, P ← P + ((p - P)·ĥ) ĥ (p = (x, y), m). So the
+    path turns as commanded from where the pelvis got to, and what is left of p - P, across ĥ, is
+    the drift the ``deviation`` term charges. With ω̂ = 0 from the start, ψ̂ = 0 and the path stays
+    the forward axis (P on y = 0): the drift is the pelvis' y."""
+    command[0] += turn * dt
+    hc, hs = math.cos(command[0]), math.sin(command[0])
+    along = (x - command[1]) * hc + (y - command[2]) * hs
+    command[1] += along * hc
+    command[2] += along * hs
+
+
 @no_refcount_jit  # compiled once, not inlined: both restart_kernel and _finish_agents call it
-def observe_agent(tree, workspace, q, v, body_contact, rules, history, steps, clock_steps, target, out, pose):
-    """Fill one agent's whole observation row and pose row; returns its average velocity v̄.
-    ``steps``: decisions in the episode; ``clock_steps``: since the gait clock started."""
-    _observe_body(tree, workspace, q, v, rules, out, pose)
-    average_x, average_y = _average_velocity(history, steps, rules.window, rules.control_dt)
+def observe_agent(tree, workspace, q, v, body_contact, rules, history, steps, clock_steps, target, command, turn,
+                  out, pose):
+    """Fill one agent's whole observation row and pose row; returns its average velocity v̄ along
+    and across the commanded heading ψ̂ = command[0] (m/s). ``steps``: decisions in the episode;
+    ``clock_steps``: since the gait clock started; ``target``, ``turn``: the commanded speed (m/s)
+    and turn rate (rad/s); ``command``: (ψ̂, the commanded path's point x, y)."""
+    _observe_body(tree, workspace, q, v, rules, command, out, pose)
+    world_x, world_y = _average_velocity(history, steps, rules.window, rules.control_dt)
+    hc, hs = math.cos(command[0]), math.sin(command[0])
+    average_x, average_y = hc * world_x + hs * world_y, -hs * world_x + hc * world_y
     out[AT.average_velocity] = average_x
     out[AT.average_velocity + 1] = average_y
     out[AT.target_velocity] = target
@@ -207,6 +275,8 @@ def observe_agent(tree, workspace, q, v, body_contact, rules, history, steps, cl
         angle = 2.0 * math.pi * gait_phase(clock_steps * rules.control_dt, rules.gait_period)
         out[CLOCK_AT] = math.sin(angle)
         out[CLOCK_AT + 1] = math.cos(angle)
+    if rules.turn_at >= 0:
+        out[rules.turn_at] = turn
     return average_x, average_y
 
 

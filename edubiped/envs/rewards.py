@@ -30,13 +30,15 @@ from numba.extending import overload
 
 
 class RewardState(NamedTuple):
-    average_velocity: np.ndarray  # (N, 2) m/s: pelvis x, y velocity averaged over the velocity window
-    target_velocity: np.ndarray  # (N,) m/s along +x
+    average_velocity: np.ndarray  # (N, 2) m/s: pelvis velocity along, across the commanded heading, averaged
+    target_velocity: np.ndarray  # (N,) m/s: the commanded speed along the commanded heading
+    yaw_rate: np.ndarray  # (N,) rad/s: the pelvis' angular velocity about the vertical
+    turn_rate: np.ndarray  # (N,) rad/s: the commanded turn rate
     pelvis_up: np.ndarray  # (N,) z component of the pelvis' up axis (1 upright, -1 upside down)
     torso_up: np.ndarray  # (N,) same for the torso
-    pelvis_forward: np.ndarray  # (N,) x component of the pelvis' forward axis (1 facing +x)
+    pelvis_forward: np.ndarray  # (N,) the pelvis' forward axis along the commanded heading (1 facing it)
     pelvis_height: np.ndarray  # (N,) m
-    pelvis_lateral: np.ndarray  # (N,) m: pelvis y, the distance off the forward axis
+    pelvis_lateral: np.ndarray  # (N,) m: the distance off the commanded path (pelvis y when nothing turns)
     feet_contact: np.ndarray  # (N, 2) bool: left, right foot on the ground
     touchdown_alternates: np.ndarray  # (N,) bool: a foot touched down and it was not the last one to
     touchdown_air_time: np.ndarray  # (N, 2) s: left, right foot's time in the air if it touched down now, else 0
@@ -53,13 +55,14 @@ class RewardState(NamedTuple):
 
 def standing_state(n, **fields):
     """A ``RewardState`` of ``n`` agents standing still and upright on both feet, facing +x, asked to
-    walk at 1 m/s, with every field given in ``fields`` instead (for tests and exercises)::
+    walk straight on at 1 m/s, with every field given in ``fields`` instead (for tests and exercises)::
 
         s = standing_state(2, pelvis_height=np.array([0.9, 0.4]))
         TERMS["height"](s, 1)   # -0.5: the pelvis 0.4 m below the 0.8 m threshold, over 0.8
     """
     state = dict(
-        average_velocity=np.zeros((n, 2)), target_velocity=np.ones(n), pelvis_up=np.ones(n), torso_up=np.ones(n),
+        average_velocity=np.zeros((n, 2)), target_velocity=np.ones(n), yaw_rate=np.zeros(n), turn_rate=np.zeros(n),
+        pelvis_up=np.ones(n), torso_up=np.ones(n),
         pelvis_forward=np.ones(n), pelvis_height=np.full(n, 0.95), pelvis_lateral=np.zeros(n),
         feet_contact=np.ones((n, 2), bool), touchdown_alternates=np.zeros(n, bool),
         touchdown_air_time=np.zeros((n, 2)), hip_pitch_velocity=np.zeros((n, 2)), actions=np.zeros((n, 14)),
@@ -92,13 +95,23 @@ def reward_term(function):
 
 @reward_term
 def velocity(s, k):
-    """E_v = -|v̄_x - v̂|: match the target speed (m/s) with the averaged forward velocity."""
+    """E_v = -|v̄_x - v̂|: match the commanded speed (m/s) with the averaged velocity along the commanded
+    heading (+x when nothing turns)."""
     return -abs(s.average_velocity[k, 0] - s.target_velocity[k])
 
 
 @reward_term
+def turn(s, k):
+    """-|ω_z - ω̂|: match the commanded turn rate (rad/s) with the pelvis' yaw rate.
+
+    With the forward term (facing the commanded heading) and the deviation (off the commanded path),
+    the joystick walk's way to turn: Rudin et al. 2022's yaw-rate tracking, as an absolute error."""
+    return -abs(s.yaw_rate[k] - s.turn_rate[k])
+
+
+@reward_term
 def lateral_velocity(s, k):
-    """-|v̄_y|: the averaged sideways velocity (m/s), which E_v leaves free.
+    """-|v̄_y|: the averaged velocity across the commanded heading (m/s), which E_v leaves free.
 
     In the stand's reward, so that it stays where it stands instead of stepping aside."""
     return -abs(s.average_velocity[k, 1])
@@ -112,7 +125,8 @@ def upright(s, k):
 
 @reward_term
 def forward(s, k):
-    """Forward bonus = forward_pelvis · x̂: 1 facing the forward axis, -1 facing back."""
+    """Forward bonus = forward_pelvis · ĥ: 1 facing the commanded heading ĥ (+x when nothing turns), -1
+    facing back."""
     return s.pelvis_forward[k]
 
 
@@ -212,7 +226,7 @@ def height(s, k):
 
 @reward_term
 def deviation(s, k):
-    """-|y_pelvis|: distance (m) off the forward axis."""
+    """-|y_pelvis|: distance (m) off the commanded path (the forward axis when nothing turns)."""
     return -abs(s.pelvis_lateral[k])
 
 
@@ -269,18 +283,23 @@ WALK = {**{name: weight for name, weight in PAPER_WALK.items() if name != "phase
 #: without it, 0.23 with it (the shipped biped's second stage, docs/results.md).
 STAND = {"upright": 1.0, "forward": 0.5, "time_alive": 1.0, "velocity": 1.0, "lateral_velocity": 1.0,
          "effort": 0.05, "height": 1.0, "termination": 1.0}
+#: The walk under a player's commands (joystick.toml): the walk's reward, and the turn rate tracked.
+#: Its velocity, forward and deviation terms are the walk's, measured along and across the commanded
+#: heading, so they also hold the biped to the turning path.
+JOYSTICK = {**WALK, "turn": 1.0}
 #: The reward compositions by name: ``[env] reward = "paper_walk"`` picks one (a table of weights
 #: gives any other).
-COMPOSITIONS = {"walk": WALK, "paper_walk": PAPER_WALK, "stand": STAND}
+COMPOSITIONS = {"walk": WALK, "paper_walk": PAPER_WALK, "stand": STAND, "joystick": JOYSTICK}
 
 
 def reward_table():
     """Every term with the first line of its docstring and its weights in each composition, as a
     Markdown table (docs/environment.md holds a copy; a test checks)."""
-    rows = ["| term | formula | walk weight | paper_walk weight | stand weight |", "|---|---|---|---|---|"]
+    rows = ["| term | formula | " + " | ".join(f"{c} weight" for c in COMPOSITIONS) + " |",
+            "|---|---|" + "---|" * len(COMPOSITIONS)]
     for name, term in TERMS.items():
         formula = term.__doc__.strip().splitlines()[0].replace("|", "\\|")
-        weights = " | ".join(str(COMPOSITIONS[c].get(name, "-")) for c in ("walk", "paper_walk", "stand"))
+        weights = " | ".join(str(composition.get(name, "-")) for composition in COMPOSITIONS.values())
         rows.append(f"| `{name}` | {formula} | {weights} |")
     return "\n".join(rows)
 

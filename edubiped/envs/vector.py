@@ -27,7 +27,9 @@ from edubiped.envs.kernels import (
     DecisionOutput, DecisionRules, begin_decision_kernel, finish_agents_kernel, finish_agents_parallel_kernel,
     restart_kernel, reward_kernel,
 )
-from edubiped.envs.observations import CLOCK_SLICE, OBSERVATION_SLICES, POSE, POSE_SIZE, POSE_SLICES, observation_size
+from edubiped.envs.observations import (
+    CLOCK_SLICE, OBSERVATION_SLICES, POSE, POSE_SIZE, POSE_SLICES, observation_size, optional_starts,
+)
 from edubiped.envs.skills import PER_SKILL_ENV_KEYS, check_skill
 from physics.compile import entry_point
 
@@ -44,7 +46,10 @@ AgentState = namedtuple("AgentState", (
     "steps",           # (N,) decisions in the episode
     "switch_step",     # (N,) the decision of the episode at which the skill last switched (NO_SWITCH: none)
     "episode_return",  # (N,) the episode's return so far
-    "target",          # (N,) the target speed, m/s
+    "target",          # (N,) the commanded speed along the commanded heading, m/s
+    "turn",            # (N,) the commanded turn rate, rad/s (counter-clockwise seen from above)
+    "command",         # (N, 3) the commanded heading ψ̂ (rad) and a point x, y (m) of the commanded path
+    "next_command",    # (N,) s until a new command is drawn (env.command_interval > 0)
     "last_touchdown",  # (N,) the decision of the last touchdown (-1: none yet)
     "feet_before",     # (N, 2) left and right foot on the ground at the last decision
     "foot_air_time",   # (N, 2) s each foot has been off the ground
@@ -63,7 +68,8 @@ def agent_state(n, window, observation_size, skills, start_skill):
     return AgentState(
         agent_skill=np.full(n, start_skill, np.int64), history=np.zeros((n, window + 1, 2)),
         steps=np.zeros(n, np.int64), switch_step=np.full(n, NO_SWITCH), episode_return=np.zeros(n),
-        target=np.zeros(n), last_touchdown=np.full(n, -1), feet_before=np.zeros((n, 2), bool),
+        target=np.zeros(n), turn=np.zeros(n), command=np.zeros((n, 3)), next_command=np.zeros(n),
+        last_touchdown=np.full(n, -1), feet_before=np.zeros((n, 2), bool),
         foot_air_time=np.zeros((n, 2)), push_left=np.zeros(n), next_push=np.zeros(n),
         obs=np.zeros((n, observation_size), np.float32), pose=np.zeros((n, POSE_SIZE)), start_x=np.zeros(n),
         skill_shares=np.zeros((n, skills, 4)), last_x=np.zeros(n))
@@ -120,7 +126,7 @@ class BipedVecEnv:
         self.skills = skills
         self._set_skill_configs(skill_configs)  # also sets the kernels' rules and outputs
         self.control_dt = self._rules.control_dt
-        self.observation_size = observation_size(config["gait_period"])  # fixed for the env's life
+        self.observation_size = observation_size(config["gait_period"], self._turning)  # fixed for the env's life
         self.single_observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (self.observation_size,), np.float32)
         self.single_action_space = gymnasium.spaces.Box(-1.0, 1.0, (self.model.nu,), np.float32)
         self.observation_space = gymnasium.vector.utils.batch_space(self.single_observation_space, self.num_envs)
@@ -175,9 +181,12 @@ class BipedVecEnv:
             if differing:
                 raise ValueError(f"skills {names[0]!r} and {name!r} differ in {differing}; the skills of one env "
                                  f"share every [env] key but {', '.join(PER_SKILL_ENV_KEYS)}")
-        if hasattr(self, "observation_size") and observation_size(first["gait_period"]) != self.observation_size:
-            raise ValueError(f"env.gait_period = {first['gait_period']!r} would change the observation's size "
-                             f"({self.observation_size}); make a new env to turn the gait clock on or off")
+        turning = first["turn_rate"] is not None
+        if hasattr(self, "observation_size") and observation_size(first["gait_period"], turning) != self.observation_size:
+            raise ValueError(f"env.gait_period = {first['gait_period']!r} and env.turn_rate = {first['turn_rate']!r} "
+                             f"would change the observation's size ({self.observation_size}); make a new env to "
+                             "turn the gait clock or the turn command on or off")
+        self._turning = turning
         self._skill_configs = dict(configs)
         config = first
         self._entry_points = {}  # kernel -> compiled function (see _compiled); new rules, new types maybe
@@ -201,6 +210,7 @@ class BipedVecEnv:
             terminate_on_contact=config["terminate_on_contact"], episode_steps=config["episode_steps"],
             height_threshold=float(config["height_threshold"]), swing_seconds=float(config["swing_seconds"]),
             gait_period=float(config["gait_period"]),
+            turn_at=optional_starts(config["gait_period"] > 0.0, turning).get("turn_rate", -1),
             episode_seconds=config["episode_steps"] * control_dt,
             term_positions=term_positions, skill_term_rows=term_rows, skill_term_weights=term_weights,
             skill_term_counts=term_counts)
@@ -211,7 +221,7 @@ class BipedVecEnv:
             unstable=np.zeros(n, bool), truncated=np.zeros(n, bool), done=np.zeros(n, bool),
             time=np.zeros(n), average_velocity=np.zeros((n, 2)), feet_contact=np.zeros((n, 2), bool),
             touchdown_alternates=np.zeros(n, bool), touchdown_air_time=np.zeros((n, 2)), hip_pitch_velocity=np.zeros((n, 2)),
-            clock_time=np.zeros(n))
+            clock_time=np.zeros(n), path_lateral=np.zeros(n), yaw_rate=np.zeros(n))
         self._rules_fields, self._out_fields = tuple(self._rules), tuple(self._out)
 
     # -- state ----------------------------------------------------------------------------------
@@ -246,25 +256,23 @@ class BipedVecEnv:
 
     def _restart(self, agents):
         """Start a new episode for ``agents`` (an index array) and observe them: the ready stance
-        with uniform noise on the joint angles and rates, a target speed and the wait for the first
-        random push, drawn from each agent's own generator."""
+        with uniform noise on the joint angles and rates, a command (speed and turn rate), the wait
+        for the first random push and for the next command, drawn from each agent's own generator."""
         config = self.config
         noise = config["reset_noise"]
-        targets = [each["target_velocity"] for each in self._skill_configs.values()]  # per skill
         noise_shape = self._start_noise.shape[1:]
         scene = self.scene
         for k in agents:  # one generator per agent: these draws stay in Python
             rng = self._rngs[k]
-            target = targets[self.state.agent_skill[k]]
             self._start_noise[k] = rng.uniform(-noise, noise, noise_shape)  # the angles' draws, then the rates'
-            self.state.target[k] = rng.uniform(*target) if isinstance(target, (list, tuple)) else target
-            self.state.next_push[k] = rng.exponential(config["push_interval"])
+            self._draw_command(k, rng, draw_push=True)
             physics.reset_copy(scene, k, self._stand_q)  # at rest: restart_kernel adds the noise
         agents = np.ascontiguousarray(agents, dtype=np.int64)  # one type, so one compiled function
         self._compiled(restart_kernel, self._tree_fields, agents, self._start_noise, scene.q, scene.v,
                        scene.body_contact, self._rules_fields, scene.drive_target, scene.external_force,
                        self.state.history, self.state.steps, self.state.episode_return, self.state.last_touchdown, self.state.feet_before,
-                       self.state.foot_air_time, self.state.push_left, self.state.target, self.state.obs, self.state.pose)
+                       self.state.foot_air_time, self.state.push_left, self.state.target, self.state.turn,
+                       self.state.command, self.state.obs, self.state.pose)
         self.state.start_x[agents] = self.state.last_x[agents] = scene.q[agents, 0]
         self.state.skill_shares[agents] = 0.0
         self.state.switch_step[agents] = NO_SWITCH
@@ -298,6 +306,8 @@ class BipedVecEnv:
         """Apply one decision to every agent: ``(obs, reward, terminated, truncated, info)``."""
         actions = self.check_actions(actions)
         scene, config, out = self.scene, self.config, self._out
+        if config["command_interval"] > 0.0:
+            self._new_commands()
         if self._compiled(begin_decision_kernel, actions, self._rules_fields, self._actions, scene.drive_target,
                           self.state.push_left, self.state.next_push, scene.external_force, self._push_due):
             self._start_random_pushes()
@@ -307,7 +317,8 @@ class BipedVecEnv:
         physics.step(self.model, scene, config["physics_dt"], config["decision_period"])
         self.total_steps += self.num_envs
         agents_args = (self._tree_fields, self._rules_fields, self._out_fields, scene.q, scene.v, scene.status,
-                       scene.body_contact, self.state.history, self.state.steps, self.state.target, self.state.last_touchdown,
+                       scene.body_contact, self.state.history, self.state.steps, self.state.target, self.state.turn,
+                       self.state.command, self.state.last_touchdown,
                        self.state.feet_before, self.state.foot_air_time, self.state.obs, self.state.pose, self.state.agent_skill,
                        self.state.switch_step)
         threads = numba.get_num_threads()
@@ -318,7 +329,7 @@ class BipedVecEnv:
         else:
             self._compiled(finish_agents_parallel_kernel, min(threads, self.num_envs), *agents_args)
         n_done = self._compiled(reward_kernel, self._rules_fields, self._out_fields, self._actions, self.state.target,
-                                self.state.pose, self.state.episode_return, self.state.agent_skill)
+                                self.state.turn, self.state.pose, self.state.episode_return, self.state.agent_skill)
         help_cost = assistance.charge(out.reward, self.state.episode_return, self.state.agent_skill) if assistance.enabled else None
         if assistance.enabled and len(self.skills) > 1:
             x = self.state.pose[:, POSE.pelvis_position]
@@ -375,6 +386,28 @@ class BipedVecEnv:
             function = self._entry_points[kernel] = entry_point(kernel, args)
         return function(*args)
 
+    def _draw_command(self, k, rng, draw_push=False):
+        """Agent k's command from its generator ``rng``: the speed (a number, or drawn from the
+        [low, high] of its skill's target_velocity), with ``draw_push`` the wait for its first
+        random push, then the turn rate (turn_rate, likewise) and the wait for its next command.
+        The draws come in that order, each only where its key asks for one, so that an env without
+        turning or new commands draws what it always drew."""
+        config = self._skill_configs[self.skills[self.state.agent_skill[k]]]
+        target = config["target_velocity"]
+        self.state.target[k] = rng.uniform(*target) if isinstance(target, (list, tuple)) else target
+        if draw_push:
+            self.state.next_push[k] = rng.exponential(config["push_interval"])
+        turn = config["turn_rate"]
+        self.state.turn[k] = rng.uniform(*turn) if isinstance(turn, (list, tuple)) else (turn or 0.0)
+        if config["command_interval"] > 0.0:
+            self.state.next_command[k] = rng.uniform(0.5, 1.5) * config["command_interval"]
+
+    def _new_commands(self):
+        """Count down the waits for a new command; draw one for the agents whose wait is over."""
+        self.state.next_command[:] -= self.control_dt
+        for k in np.flatnonzero(self.state.next_command <= 0.0):  # one agent now and then
+            self._draw_command(k, self._rngs[k])
+
     def _start_random_pushes(self):
         """Push the agents due a random push: a random horizontal direction, each agent's own
         generator, then the wait (s) for its next push."""
@@ -399,7 +432,8 @@ class BipedVecEnv:
         return {
             "pelvis_position": pose[:, POSE_SLICES["pelvis_position"]].copy(),
             "pelvis_velocity": pose[:, POSE_SLICES["pelvis_velocity"]].copy(),
-            "target_velocity": self.state.target.copy(), "fell": fell, "unstable": unstable,
+            "target_velocity": self.state.target.copy(), "turn_rate": self.state.turn.copy(),
+            "commanded_heading": self.state.command[:, 0].copy(), "fell": fell, "unstable": unstable,
             "reward_terms": terms, "time": time,
         }
 
@@ -407,6 +441,12 @@ class BipedVecEnv:
         """Change the target speed (m/s) now, for all agents or the given ones (the player's input);
         ``speed`` is one number or one per agent given."""
         self.state.target[slice(None) if agents is None else agents] = np.asarray(speed, dtype=float)
+
+    def set_turn_rate(self, rate, agents=None):
+        """Change the commanded turn rate (rad/s, counter-clockwise seen from above) now, for all
+        agents or the given ones (the player's input): the commanded heading turns at it from the
+        next decision. ``rate`` is one number or one per agent given."""
+        self.state.turn[slice(None) if agents is None else agents] = np.asarray(rate, dtype=float)
 
     def set_skill(self, agents, skill, target_velocity=None):
         """Make ``skill`` the active skill of ``agents`` (an index array, a mask or None for all) now,
@@ -441,6 +481,8 @@ class BipedVecEnv:
         and the gait clock at phase 0 for those that switched skill at this decision."""
         obs = self.state.obs.copy()
         obs[:, OBSERVATION_SLICES["target_velocity"]] = self.state.target[:, None]
+        if self._rules.turn_at >= 0:
+            obs[:, self._rules.turn_at] = self.state.turn
         if self.config["gait_period"] > 0.0:  # and the gait clock, restarted for those that switched now
             obs[self.state.switch_step == self.state.steps, CLOCK_SLICE] = (0.0, 1.0)  # sin, cos of phase 0
         return obs

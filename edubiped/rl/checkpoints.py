@@ -7,14 +7,16 @@ if it exposes ``get_state()``) plus ``format``, ``config`` (the resolved configu
 """
 from pathlib import Path
 
+import numpy as np
 import torch
 
-from edubiped.envs.observations import OBSERVATION_SIZE, fit_observation
+from edubiped.envs.observations import CLOCK_PART, TURN_PART, fit_observation, parts_of_size
 from edubiped.files import RESUME_HINT, atomic_write
 from edubiped.rl.ppo import ActorCritic, RunningObsNormalizer, TrainedPolicy
 
 FORMAT = "edubiped-ppo-v1"
-CLOCK_SIZE = 2  # the gait clock's part of the observation (sin, cos), edubiped.envs.observations.CLOCK_PART
+CLOCK_SIZE = CLOCK_PART[1]  # the gait clock's part of the observation (sin, cos)
+TURN_SIZE = TURN_PART[1]  # the commanded turn rate's
 
 
 class CheckpointError(ValueError):
@@ -67,9 +69,13 @@ def check_compatible(checkpoint, obs_dim, act_dim, skill=None, path="checkpoint"
     """Refuse a checkpoint made for another observation size, action size or skill."""
     if int(checkpoint["obs_dim"]) != int(obs_dim):
         hint = ""
+        env = (checkpoint.get("config") or {}).get("env") or {}
         if abs(int(checkpoint["obs_dim"]) - int(obs_dim)) == CLOCK_SIZE:  # the gait clock, one side only
-            period = float(((checkpoint.get("config") or {}).get("env") or {}).get("gait_period", 0.0))
+            period = float(env.get("gait_period", 0.0))
             hint = f" (it was trained with env.gait_period = {period:g}: add --set env.gait_period={period:g})"
+        elif abs(int(checkpoint["obs_dim"]) - int(obs_dim)) == TURN_SIZE:  # the turn rate, one side only
+            hint = (f" (it was trained with env.turn_rate = {env['turn_rate']!r})" if env.get("turn_rate") is not None
+                    else " (it was trained without env.turn_rate)")
         raise CheckpointError(
             f"{path} expects observations of size {checkpoint['obs_dim']}, but this env gives {obs_dim}{hint}"
         )
@@ -94,26 +100,35 @@ def check_network(model_state, model, path, fix):
                               f"{ours[0]} of {ours[1]}: {fix(*theirs)}")
 
 
-def add_clock_inputs(state, obs_dim):
-    """A policy trained without a gait clock, made to read an observation with one: the clock's
-    sin and cos (the observation's last two values, ``edubiped.envs.observations.CLOCK_PART``) join
-    the first layer of actor and critic with zero weights, and the normaliser with mean 0 and
-    variance 1, so the policy acts exactly as before until training teaches it to read them.
+def add_inputs(state, obs_dim):
+    """A policy made to read an observation with optional parts it was trained without (the gait
+    clock's sin and cos, the commanded turn rate: ``edubiped.envs.observations.OPTIONAL_PARTS``):
+    each new input joins the first layer of actor and critic with zero weights, and the normaliser
+    with mean 0 and variance 1, so the policy acts exactly as before until training teaches it to
+    read them.
 
     ``state``: a checkpoint, or one policy of a multi-skill checkpoint, with ``obs_dim`` set; it is
-    returned as it is unless it has ``OBSERVATION_SIZE`` inputs and ``obs_dim`` is that + 2 (anything
-    else is for ``check_compatible`` to refuse). Example: the shipped stand (118 inputs) starting a
-    stand policy in the walk's env with a clock (120)."""
-    if not (int(state["obs_dim"]) == OBSERVATION_SIZE and int(obs_dim) == OBSERVATION_SIZE + CLOCK_SIZE):
+    returned as it is unless ``obs_dim`` has every optional part the policy reads and more (anything
+    else is for ``check_compatible`` to refuse). Examples: the shipped stand (118 inputs) starting a
+    stand policy in the walk's env with a clock (120); the shipped walk (120) starting a walk that
+    turns (121)."""
+    theirs, ours = int(state["obs_dim"]), int(obs_dim)
+    try:
+        had, has = parts_of_size(theirs), parts_of_size(ours)
+    except ValueError:
         return state
+    if theirs == ours or any(old and not new for old, new in zip(had, has)):
+        return state
+    # where each of the policy's inputs goes in the new observation
+    columns = torch.as_tensor(fit_observation(np.arange(ours), theirs))
     model = dict(state["model"])
     for first_layer in ("actor_mean.0.weight", "critic.0.weight"):
         weight = model[first_layer]  # (hidden_units, inputs)
-        model[first_layer] = torch.cat([weight, weight.new_zeros(weight.shape[0], CLOCK_SIZE)], dim=1)
+        model[first_layer] = weight.new_zeros(weight.shape[0], ours).index_copy(1, columns, weight)
     normalizer = dict(state["normalizer"])
-    normalizer["mean"] = torch.cat([normalizer["mean"], normalizer["mean"].new_zeros(CLOCK_SIZE)])
-    normalizer["var"] = torch.cat([normalizer["var"], normalizer["var"].new_ones(CLOCK_SIZE)])
-    return dict(state, model=model, normalizer=normalizer, obs_dim=int(obs_dim))
+    normalizer["mean"] = normalizer["mean"].new_zeros(ours).index_copy(0, columns, normalizer["mean"])
+    normalizer["var"] = normalizer["var"].new_ones(ours).index_copy(0, columns, normalizer["var"])
+    return dict(state, model=model, normalizer=normalizer, obs_dim=ours)
 
 
 def find_checkpoint(path_or_run, which="latest", results_dir="results"):

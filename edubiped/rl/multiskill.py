@@ -531,7 +531,7 @@ def initialize_policies(trainer, sources, results_dir="results"):
             if name not in data["policies"]:
                 raise CheckpointError(f"{path} holds no {name!r} policy; it holds {sorted(data['policies'])}")
             state = dict(data["policies"][name], obs_dim=data["obs_dim"])
-        state = checkpoints.add_clock_inputs(state, trainer.obs_dim)  # a clockless policy may start a clocked run
+        state = checkpoints.add_inputs(state, trainer.obs_dim)  # new inputs (clock, turn) join at zero
         checkpoints.check_compatible(dict(data, obs_dim=state["obs_dim"]), trainer.obs_dim, trainer.act_dim,
                                      path=str(path))
         policy = trainer.policies[trainer.names.index(name)]

@@ -26,7 +26,9 @@ import numpy as np
 import physics
 from edubiped import biped
 from edubiped.config import ConfigError
-from edubiped.envs.observations import CLOCK_PART, CLOCK_SLICE, OBSERVATION_LAYOUT, OBSERVATION_SLICES
+from edubiped.envs.observations import (
+    OBSERVATION_LAYOUT, OBSERVATION_SLICES, observation_parts, optional_starts, parts_of_size,
+)
 
 MIRROR = np.diag([1.0, -1.0, 1.0])  # the reflection y -> -y
 POLAR = np.array([1.0, -1.0, 1.0])  # a position, a linear velocity, a direction: y flips
@@ -117,27 +119,30 @@ PART_RULES = {
     "ground_contact": ("body_flag", biped.BODY_NAMES),
     # the mirror image's clock is half a stride on (its left foot is this one's right): sin, cos flip
     "gait_clock": ("odd", None),
+    "turn_rate": ("odd", None),  # the mirror image turns the other way
 }
 
 
-def observation_mirror(model=None, gait_clock=False):
+def observation_mirror(model=None, gait_clock=False, turning=False):
     """Ψo as (perm, sign), arrays of the observation's size: mirrored = sign * obs[..., perm].
-    Walks ``OBSERVATION_LAYOUT`` (and the gait clock's part, with ``gait_clock``) with ``PART_RULES``."""
+    Walks ``OBSERVATION_LAYOUT`` (and the optional parts: the gait clock with ``gait_clock``, the
+    turn rate with ``turning``) with ``PART_RULES``."""
     model = biped.build() if model is None else model
     joint_perm, joint_sign = joint_mirror(model)
     tree = model.tree
     dofs = tree.actuated_dof
     rotation_sign = normalised_joint_signs(tree.lower[dofs], tree.upper[dofs], joint_perm, joint_sign,
                                            "joint_rotation of joint")
-    layout = OBSERVATION_LAYOUT + ([CLOCK_PART] if gait_clock else [])
-    starts = dict(OBSERVATION_SLICES, gait_clock=CLOCK_SLICE)
+    layout = OBSERVATION_LAYOUT + observation_parts(gait_clock, turning)
+    starts = dict({name: part.start for name, part in OBSERVATION_SLICES.items()},
+                  **optional_starts(gait_clock, turning))
     size = sum(part[1] for part in layout)
     perm, sign = np.arange(size), np.ones(size)
     for name, part_size, *_ in layout:
         if name not in PART_RULES:
             raise ValueError(f"observation part {name!r} has no mirror rule; add it to PART_RULES")
         kind, bodies = PART_RULES[name]
-        start = starts[name].start
+        start = starts[name]
         index = np.arange(part_size)
         if kind == "even":
             part_perm, part_sign = index, np.ones(part_size)
@@ -217,18 +222,22 @@ class SymmetryMaps:
     ``for_sizes(obs_dim, act_dim)`` raises ValueError unless they are the biped's: the maps are the
     biped's (the toy env has none)."""
 
-    def __init__(self, model=None, gait_clock=False):
+    def __init__(self, model=None, gait_clock=False, turning=False):
         import torch
 
         model = biped.build() if model is None else model
-        obs_perm, obs_sign = observation_mirror(model, gait_clock)
+        obs_perm, obs_sign = observation_mirror(model, gait_clock, turning)
         act_perm, act_sign = action_mirror(model)
         self.obs_perm, self.obs_sign = torch.as_tensor(obs_perm), torch.as_tensor(obs_sign, dtype=torch.float32)
         self.action_perm, self.action_sign = torch.as_tensor(act_perm), torch.as_tensor(act_sign, dtype=torch.float32)
 
     @classmethod
     def for_sizes(cls, obs_dim, act_dim):
-        maps = cls(gait_clock=obs_dim == CLOCK_SLICE.stop)
+        try:
+            gait_clock, turning = parts_of_size(obs_dim)
+        except ValueError:
+            gait_clock, turning = False, False  # refused below, with the sizes
+        maps = cls(gait_clock=gait_clock, turning=turning)
         if (obs_dim, act_dim) != (len(maps.obs_perm), len(maps.action_perm)):
             raise ValueError(f"ppo.symmetry_weight > 0 needs the biped's observation and action ({len(maps.obs_perm)}, "
                              f"{len(maps.action_perm)} values), this env has ({obs_dim}, {act_dim}); "

@@ -31,7 +31,7 @@ from edubiped import config as config_module
 from edubiped.envs import BipedVecEnv
 from edubiped.envs.toy import PointMassVecEnv
 from edubiped.files import RESUME_HINT, atomic_write_text
-from edubiped.rl.checkpoints import (add_clock_inputs, check_compatible, check_network, find_checkpoint,
+from edubiped.rl.checkpoints import (add_inputs, check_compatible, check_network, find_checkpoint,
                                      load_checkpoint, load_policy, save_checkpoint)
 from edubiped.rl.evaluation import run_episodes
 from edubiped.rl.events import EventMirror
@@ -142,8 +142,8 @@ class SingleSkillRun:
             return
         trainer = self.trainer
         path = find_checkpoint(source, "latest", results_dir)
-        # a policy trained without a gait clock may start a run with one
-        checkpoint = add_clock_inputs(load_checkpoint(path), trainer.obs_dim)
+        # a policy trained without a gait clock or a turn rate may start a run with them
+        checkpoint = add_inputs(load_checkpoint(path), trainer.obs_dim)
         check_compatible(checkpoint, trainer.obs_dim, trainer.act_dim, self.skill, path=str(path))
         check_network(checkpoint["model"], trainer.model, path, lambda layers, units: (
             f"add --set ppo.num_layers={layers} --set ppo.hidden_units={units}"))
