@@ -195,9 +195,10 @@ def test_observation_table_matches_the_docs():
     assert observation_table() in doc
     assert rewards.reward_table() in doc
     assert config_table() in doc
-    *_, last_part, clock_row = observation_table().splitlines()
+    *_, last_part, clock_row, turn_row = observation_table().splitlines()
     assert last_part.split("|")[1].strip().endswith(str(OBSERVATION_SIZE - 1))
     assert clock_row.split("|")[1].strip() == f"{OBSERVATION_SIZE}-{OBSERVATION_SIZE + 1}"
+    assert turn_row.split("|")[1].strip() == f"{OBSERVATION_SIZE + 2}"
 
 
 def test_every_observation_part_is_written():

@@ -118,5 +118,5 @@ def test_a_policy_without_a_clock_reads_the_observation_without_it():
     obs = np.arange(2 * (OBSERVATION_SIZE + 2), dtype=np.float32).reshape(2, -1)
     assert fit_observation(obs, OBSERVATION_SIZE + 2) is obs
     assert np.array_equal(fit_observation(obs, OBSERVATION_SIZE), obs[:, :OBSERVATION_SIZE])
-    with pytest.raises(ValueError, match="the policy observes 120 values, this observation has 118"):
+    with pytest.raises(ValueError, match="the policy observes 120 values, this observation has 118: it lacks gait_clock"):
         fit_observation(obs[:, :OBSERVATION_SIZE], OBSERVATION_SIZE + 2)

@@ -243,16 +243,19 @@ def _average_velocity(history, steps, window, control_dt):
 @njit(cache=True, inline="always")
 def follow_command(command, turn, x, y, dt):
     """Advance one agent's commanded path by a decision of ``dt`` s: the heading ψ̂ = command[0]
-    turns by ω̂ dt (``turn``, rad/s), then the path's point (command[1], command[2]) moves along the
-    new heading ĥ to the pelvis' foot point on it, P ← P + ((p - P)·ĥ) ĥ (p = (x, y), m). So the
+    turns by ω̂ dt (``turn``, rad/s), and half way the path's point (command[1], command[2]) moves
+    along the heading ĥ to the pelvis' foot point on it, P ← P + ((p - P)·ĥ) ĥ (p = (x, y), m). So the
     path turns as commanded from where the pelvis got to, and what is left of p - P, across ĥ, is
-    the drift the ``deviation`` term charges. With ω̂ = 0 from the start, ψ̂ = 0 and the path stays
-    the forward axis (P on y = 0): the drift is the pelvis' y."""
-    command[0] += turn * dt
+    the drift the ``deviation`` term charges. Projecting on the half-way heading, the direction of
+    an arc's chord, keeps a pelvis that follows the commanded arc exactly on the path (projected on
+    the turned heading it would drift by v ω dt² / 2 a decision). With ω̂ = 0 from the start, ψ̂ = 0
+    and the path stays the forward axis (P on y = 0): the drift is the pelvis' y."""
+    command[0] += 0.5 * turn * dt
     hc, hs = math.cos(command[0]), math.sin(command[0])
     along = (x - command[1]) * hc + (y - command[2]) * hs
     command[1] += along * hc
     command[2] += along * hs
+    command[0] += 0.5 * turn * dt
 
 
 @no_refcount_jit  # compiled once, not inlined: both restart_kernel and _finish_agents call it
