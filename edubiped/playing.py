@@ -19,7 +19,9 @@ from edubiped.envs.config import resolve_config
 from edubiped.envs.observations import fit_observation
 from edubiped.envs.player_env import PlayerSkillEnv
 from edubiped.envs.skills import PER_SKILL_ENV_KEYS, SKILL_TABLE
-from edubiped.render.player import DEFAULT_SCHEDULE_SECONDS
+from edubiped.render.player import (
+    DEFAULT_SCHEDULE_SECONDS, DEFAULT_SPEED_SCHEDULE, DRIVE_SCHEDULE, DRIVE_SCHEDULE_SECONDS,
+)
 from edubiped.rl import multiskill
 from edubiped.rl import checkpoints
 from edubiped.rl.checkpoints import CheckpointError, find_checkpoint
@@ -135,14 +137,15 @@ def multiskill_env_factory(policies, start_skill, assist=False, seconds=None, ep
 class Playable:
     """What to play: ``make_env(render_mode)``, the ``policy`` of ``skill`` (the one to start in),
     ``policies`` by skill for a multi-skill biped (else None), the episodes' ``seconds`` (None: until
-    they end), whether a recording follows the default speed schedule, the decisions of a live
-    episode (``LIVE_EPISODE_STEPS``; None: the env's), and ``notes`` for the player."""
+    they end), the default schedule a recording follows (``DEFAULT_SPEED_SCHEDULE``, or
+    ``DRIVE_SCHEDULE`` where the walk turns; "" for none), the decisions of a live episode
+    (``LIVE_EPISODE_STEPS``; None: the env's), and ``notes`` for the player."""
     make_env: object
     policy: object
     skill: str
     policies: dict = None
     seconds: float = None
-    default_schedule: bool = False
+    default_schedule: str = ""
     episode_steps: int = None
     notes: list = field(default_factory=list)
 
@@ -151,9 +154,10 @@ def choose(run=None, skill=None, assist=False, seconds=None, recording=False, sc
     """The ``Playable`` for ``edubiped play [RUN] [--skill]`` (module docstring). ``seconds``: the
     episodes' length (a recording is not cut by the episode's end); recording, 10 s by default, and
     the multi-skill biped follows the default speed schedule (``DEFAULT_SCHEDULE_SECONDS``) unless
-    its speeds are ``scripted``. CheckpointError for nothing at RUN, UnknownSkill (a ConfigError) for a skill the
+    its commands are ``scripted`` (``DRIVE_SCHEDULE`` for ``DRIVE_SCHEDULE_SECONDS`` where the walk
+    turns, ``env.turn_rate`` set). CheckpointError for nothing at RUN, UnknownSkill (a ConfigError) for a skill the
     run does not have, ConfigError for an observation of another size, each in one line."""
-    notes, default_schedule = [], False
+    notes, default_schedule = [], ""
     live = None if recording or seconds is not None else LIVE_EPISODE_STEPS
     policies = load_multiskill(run) if run is not None else (shipped_multiskill() if skill is None else None)
     if run is None and policies is not None:
@@ -162,9 +166,12 @@ def choose(run=None, skill=None, assist=False, seconds=None, recording=False, sc
         skill = skill or ("walk" if "walk" in policies else next(iter(policies)))
         if skill not in policies:
             raise UnknownSkill(f"{skill!r} is not a skill of {run}; its skills: {', '.join(policies)}")
-        default_schedule = recording and not scripted
-        if default_schedule and seconds is None:
-            seconds = DEFAULT_SCHEDULE_SECONDS
+        if recording and not scripted:
+            turns = any(((getattr(each, "metadata", {}).get("config") or {}).get("env") or {}).get("turn_rate")
+                        is not None for each in policies.values())
+            default_schedule = DRIVE_SCHEDULE if turns else DEFAULT_SPEED_SCHEDULE
+            if seconds is None:
+                seconds = DRIVE_SCHEDULE_SECONDS if turns else DEFAULT_SCHEDULE_SECONDS
         seconds = 10.0 if recording and seconds is None else seconds
         playable = Playable(multiskill_env_factory(policies, skill, assist, seconds, live), policies[skill], skill,
                             policies, seconds, default_schedule, live, notes)
@@ -178,7 +185,7 @@ def choose(run=None, skill=None, assist=False, seconds=None, recording=False, sc
         metadata = getattr(policy, "metadata", {}) if policy is not None else {}
         skill = skill or metadata.get("skill") or "walk"
         seconds = 10.0 if recording and seconds is None else seconds
-        playable = Playable(env_factory(skill, metadata, assist, live), policy, skill, None, seconds, False, live,
+        playable = Playable(env_factory(skill, metadata, assist, live), policy, skill, None, seconds, "", live,
                             notes)
     probe = playable.make_env(None)
     try:

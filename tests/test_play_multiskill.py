@@ -9,7 +9,7 @@ from click.testing import CliRunner
 from edubiped.cli import main
 from edubiped.rl.training import train_run
 from edubiped.render.player import (
-    DEFAULT_SCHEDULE_SECONDS, DEFAULT_SPEED_SCHEDULE, PlayerControls, SpeedSchedule, apply_commands,
+    DEFAULT_SCHEDULE_SECONDS, DEFAULT_SPEED_SCHEDULE, DRIVE_SCHEDULE, PlayerControls, CommandSchedule, apply_commands,
 )
 from edubiped.render.scene import FORCE_ARROW_BODY_WEIGHT_M, FORCE_ARROW_MAX_M, force_arrow_lengths, resultant_per_body
 from extras import require, require_offscreen_rendering
@@ -46,32 +46,63 @@ def shipped(skills_that_ship):
     return lambda skill: walk if skill in skills_that_ship else None
 
 
-# ----- the speed schedule ---------------------------------------------------------------------------
-def test_a_speed_schedule_holds_each_speed_from_its_time():
-    schedule = SpeedSchedule.parse("0:1.0, 5:0, 9:1.2")
-    assert [schedule.at(t) for t in (0.0, 4.99, 5.0, 8.9, 9.0, 100.0)] == [1.0, 1.0, 0.0, 0.0, 1.2, 1.2]
-    assert str(schedule) == "0:1,5:0,9:1.2"
-    assert schedule.next_change_text(6.0) == "next: 1.2 m/s at 9 s" and schedule.next_change_text(9.5) == ""
-    assert str(SpeedSchedule.parse(DEFAULT_SPEED_SCHEDULE)) == "0:1,5:0,9:1"
+# ----- the command schedule -------------------------------------------------------------------------
+def test_a_command_schedule_holds_each_command_from_its_time():
+    schedule = CommandSchedule.parse("0:1.0, 5:0, 9:1.2:-0.5")
+    assert [schedule.at(t) for t in (0.0, 4.99, 5.0, 8.9, 9.0, 100.0)] == [
+        (1.0, 0.0), (1.0, 0.0), (0.0, 0.0), (0.0, 0.0), (1.2, -0.5), (1.2, -0.5)]
+    assert str(schedule) == "0:1,5:0,9:1.2:-0.5"
+    assert schedule.next_change_text(6.0) == "next: 1.2 m/s, turn -0.5 rad/s at 9 s"
+    assert schedule.next_change_text(9.5) == ""
+    assert str(CommandSchedule.parse(DEFAULT_SPEED_SCHEDULE)) == "0:1,5:0,9:1"
+    assert str(CommandSchedule.parse(DRIVE_SCHEDULE)) == "0:1,4:1:0.5,8:1.4,12:0.6:-0.5,16:0,19:1"
 
 
 @pytest.mark.parametrize("text, culprit", [
-    ("fast", "'fast' is not TIME:SPEED"), ("0:1,5", "'5' is not TIME:SPEED"), ("0:1,5:x", "'5:x'"),
+    ("fast", "'fast' is not TIME:SPEED[:TURN]"), ("0:1,5", "'5' is not TIME:SPEED"), ("0:1,5:x", "'5:x'"),
     ("1:1.0", "time 1 in '1:1.0' is out of order"), ("0:1,5:0,4:1", "time 4"), ("0:9", "speed 9"),
-    ("0:-1", "speed -1"), ("0:nan", "'0:nan'"), ("", "'' is not TIME:SPEED"),
+    ("0:-1", "speed -1"), ("0:nan", "'0:nan'"), ("", "'' is not TIME:SPEED"), ("0:1:2", "turn rate 2"),
+    ("0:1:0:1", "'0:1:0:1' is not TIME:SPEED"),
 ])
-def test_a_bad_speed_schedule_is_one_line_naming_it(text, culprit):
-    result = CliRunner().invoke(main, ["play", "--headless", "--record", "x.gif", "--speeds", text])
+@pytest.mark.parametrize("option", ["--commands", "--speeds"])
+def test_a_bad_command_schedule_is_one_line_naming_it(text, culprit, option):
+    result = CliRunner().invoke(main, ["play", "--headless", "--record", "x.gif", option, text])
     assert result.exit_code == 2, result.output
     error = [line for line in result.output.splitlines() if line.startswith("Error")]
-    assert len(error) == 1 and "--speeds" in error[0] and culprit in error[0], result.output
-    assert "TIME:SPEED pairs" in error[0] and "e.g. 0:1.0,5:0,9:1.0" in error[0]
+    assert len(error) == 1 and option in error[0] and culprit in error[0], result.output
+    assert "TIME:SPEED or TIME:SPEED:TURN" in error[0] and f"e.g. {DRIVE_SCHEDULE}" in error[0]
     assert "Traceback" not in result.output and isinstance(result.exception, SystemExit)
 
 
-def test_speed_and_speeds_together_are_refused():
+def test_speed_and_a_schedule_together_are_refused():
     result = CliRunner().invoke(main, ["play", "--headless", "--record", "x.gif", "--speed", "1", "--speeds", "0:1"])
     assert result.exit_code == 2 and "--speed and --speeds" in result.output
+    result = CliRunner().invoke(main, ["play", "--headless", "--record", "x.gif", "--commands", "0:1",
+                                       "--speeds", "0:1"])
+    assert result.exit_code == 2 and "--commands and --speeds" in result.output
+
+
+def test_the_arrow_keys_set_speed_and_turn_rate():
+    controls = PlayerControls(target_speed=1.0)
+    for key in ("Left", "Left", "Up", "Right", "Right", "Right"):
+        assert controls.press(key)
+    assert controls.target_speed == pytest.approx(1.1) and controls.turn_rate == pytest.approx(-0.1)
+    for _ in range(30):
+        controls.press("Left")
+    assert controls.turn_rate == 1.0 and controls.speed_keys_used
+
+
+def test_the_turn_axis_turns_only_an_env_that_turns():
+    from edubiped.envs import BipedEnv
+
+    for turn_rate, expected in ((None, 0.0), ([-0.7, 0.7], 0.4)):
+        env = BipedEnv(config=dict(turn_rate=turn_rate) if turn_rate else None)
+        env.reset(seed=0)
+        controls = PlayerControls(target_speed=1.0, turn_rate=0.4)
+        apply_commands(env, controls)
+        _, _, _, _, info = env.step(np.zeros(14, np.float32))
+        assert info.get("turn_rate", 0.0) == pytest.approx(expected)
+        assert info["commanded_heading"] == pytest.approx(expected * env.control_dt)
 
 
 # ----- the speed axis picks the skill ---------------------------------------------------------------
@@ -126,7 +157,7 @@ def test_with_stand_and_walk_shipped_play_is_the_multiskill_biped_with_the_defau
     assert "shipped multi-skill biped" in result.output
     (call,) = calls
     assert set(call["policies_by_skill"]) == {"stand", "walk"} and call["skill"] == "walk"
-    assert str(call["speed_schedule"]) == "0:1,5:0,9:1" and call["seconds"] == DEFAULT_SCHEDULE_SECONDS == 14.0
+    assert str(call["schedule"]) == "0:1,5:0,9:1" and call["seconds"] == DEFAULT_SCHEDULE_SECONDS == 14.0
     env = call["make_env"](None)
     assert isinstance(env, PlayerSkillEnv) and env.skills == ("stand", "walk") and env.skill == "walk"
     # the episode is long enough for the whole schedule
@@ -134,7 +165,7 @@ def test_with_stand_and_walk_shipped_play_is_the_multiskill_biped_with_the_defau
     # --skill plays that skill's shipped policy alone, as before
     calls.clear()
     result = CliRunner().invoke(main, ["play", "--headless", "--record", "demo.mp4", "--skill", "walk"])
-    assert result.exit_code == 0 and calls[0]["policies_by_skill"] is None and calls[0]["speed_schedule"] is None
+    assert result.exit_code == 0 and calls[0]["policies_by_skill"] is None and calls[0]["schedule"] is None
 
 
 def test_with_only_walk_shipped_play_is_the_walk_policy_as_before(monkeypatch):
@@ -144,7 +175,7 @@ def test_with_only_walk_shipped_play_is_the_walk_policy_as_before(monkeypatch):
     assert result.exit_code == 0, result.output
     assert "shipped walk policy" in result.output
     (call,) = calls
-    assert call["policies_by_skill"] is None and call["speed_schedule"] is None and call["seconds"] == 10.0
+    assert call["policies_by_skill"] is None and call["schedule"] is None and call["seconds"] == 10.0
     assert call["policy"].metadata["skill"] == "walk"
 
 

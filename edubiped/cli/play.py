@@ -13,8 +13,10 @@ else the policy shipped for the skill (edubiped/policies/<skill>.pt), else the z
 stance), so a fresh install can try: edubiped play --headless --record demo.mp4
 
 A multi-skill RUN (edubiped train multiskill) plays each skill's policy, switched live: the speed
-axis picks the skill (near 0 stand, above it walk), and the skill keys pick one. Headless, the
-multi-skill biped follows --speeds, by default {schedule} (walk, stand, walk again; {seconds:g} s).
+axis picks the skill (near 0 stand, above it walk), and the skill keys pick one; a walk that turns
+(env.turn_rate, joystick.toml) turns with Left/Right. Headless, the multi-skill biped follows
+--commands, by default {schedule} (walk, stand, walk again; {seconds:g} s), or where the walk turns
+{drive} (walk, turn left, speed up, slow down turning right, stand, walk again; {drive_seconds:g} s).
 
 \b
 Keys in the live viewer:
@@ -25,18 +27,21 @@ Keys in the live viewer:
 def _play_help():
     from edubiped.render.player import key_table_text  # no pyvista import: safe for --help
 
-    from edubiped.render.player import DEFAULT_SCHEDULE_SECONDS, DEFAULT_SPEED_SCHEDULE
+    from edubiped.render.player import (
+        DEFAULT_SCHEDULE_SECONDS, DEFAULT_SPEED_SCHEDULE, DRIVE_SCHEDULE, DRIVE_SCHEDULE_SECONDS,
+    )
 
-    return PLAY_HELP.format(keys=key_table_text(), schedule=DEFAULT_SPEED_SCHEDULE, seconds=DEFAULT_SCHEDULE_SECONDS)
+    return PLAY_HELP.format(keys=key_table_text(), schedule=DEFAULT_SPEED_SCHEDULE, seconds=DEFAULT_SCHEDULE_SECONDS,
+                            drive=DRIVE_SCHEDULE, drive_seconds=DRIVE_SCHEDULE_SECONDS)
 
 
-def _parse_speeds(text):
-    from edubiped.render.player import SpeedSchedule
+def _parse_commands(text, option="--commands"):
+    from edubiped.render.player import CommandSchedule
 
     try:
-        return SpeedSchedule.parse(text)
+        return CommandSchedule.parse(text)
     except ValueError as error:
-        raise click.BadParameter(f"{text!r}: {error}", param_hint="--speeds") from None
+        raise click.BadParameter(f"{text!r}: {error}", param_hint=option) from None
 
 
 def register(main, bench):
@@ -57,12 +62,14 @@ def register(main, bench):
     @click.option("--size", default="640x480", show_default=True, help="Frame size WxH (multiples of 16 for MP4).")
     @click.option("--assist", is_flag=True,
                   help="Play with the Balance Assistant at full help (its forces: the 'a' arrows); default: alone.")
-    @click.option("--speeds", default=None, metavar="T:V,...",
-                  help="Scripted target speeds, TIME:SPEED pairs in s and m/s from time 0, e.g. 0:1.0,5:0,9:1.0 "
-                       "(0 = stand). Default when recording the multi-skill biped: walk, stand, walk again.")
-    def play_command(run, skill, speed, episodes, deterministic, record, headless, seconds, size, assist, speeds):
+    @click.option("--commands", default=None, metavar="T:V[:W],...",
+                  help="Scripted commands, TIME:SPEED or TIME:SPEED:TURN in s, m/s and rad/s (left positive) from "
+                       "time 0, e.g. 0:1.0,4:1.0:0.5,8:0 (0 m/s = stand). Default when recording the multi-skill "
+                       "biped: walk, stand, walk again (and turns where the walk turns).")
+    @click.option("--speeds", default=None, hidden=True, help="--commands without turn rates (kept for old scripts).")
+    def play_command(run, skill, speed, episodes, deterministic, record, headless, seconds, size, assist, commands,
+                     speeds):
         from edubiped.render.headless import RenderUnavailable
-        from edubiped.render.player import DEFAULT_SPEED_SCHEDULE
         from edubiped.render.recorder import check_video_path
 
         if headless and record is None:
@@ -76,9 +83,12 @@ def register(main, bench):
             width, height = (int(v) for v in size.lower().split("x"))
         except ValueError:
             raise click.BadParameter(f"'{size}' is not WxH, e.g. 640x480", param_hint="--size") from None
-        schedule = _parse_speeds(speeds) if speeds is not None else None
+        if commands is not None and speeds is not None:
+            raise click.UsageError("--commands and --speeds both script the commands: give one of them")
+        option, text = ("--speeds", speeds) if speeds is not None else ("--commands", commands)
+        schedule = _parse_commands(text, option) if text is not None else None
         if schedule is not None and speed is not None:
-            raise click.UsageError("--speed and --speeds both set the target speed: give one of them")
+            raise click.UsageError(f"--speed and {option} both set the target speed: give one of them")
 
         from edubiped.config import ConfigError
         from edubiped.playing import UnknownSkill, choose
@@ -94,7 +104,7 @@ def register(main, bench):
         for note in playable.notes:
             click.echo(note)
         if playable.default_schedule:
-            schedule = _parse_speeds(DEFAULT_SPEED_SCHEDULE)
+            schedule = _parse_commands(playable.default_schedule)
 
         from edubiped.render.player import play
 
@@ -106,7 +116,7 @@ def register(main, bench):
         try:
             play(playable.make_env, playable.policy, episodes=episodes, seconds=playable.seconds, record=record,
                  deterministic=deterministic, skill=playable.skill, speed=speed, window_size=(width, height),
-                 on_episode_end=report, policies_by_skill=playable.policies, speed_schedule=schedule)
+                 on_episode_end=report, policies_by_skill=playable.policies, schedule=schedule)
         except RenderUnavailable as error:
             raise click.ClickException(str(error)) from None
         if record is not None:

@@ -2,7 +2,8 @@
 
 ``PlayerSkillEnv`` wraps a ``BipedVecEnv`` of one agent and several skills (``skills=("stand",
 "walk")``) and gives it the interface :func:`edubiped.render.player.play` uses (that of
-``edubiped.envs.BipedEnv``: reset, step, model, q, shape_poses, push, set_target_speed, set_skill).
+``edubiped.envs.BipedEnv``: reset, step, model, q, shape_poses, push, set_target_speed, set_turn_rate,
+set_skill).
 The player's speed v (m/s, the Up/Down keys or a scripted schedule) is the speed axis of a
 ``PlayerInput`` under a ``ControllerAgent`` (``edubiped.envs.controller``): |v| under the input's
 stand threshold makes stand the active skill, with target 0; a larger v makes walk active, with the
@@ -59,6 +60,13 @@ class PlayerSkillEnv:
         self.player_input.speed = float(speed)
         self.controller.decide()
 
+    def set_turn_rate(self, rate):
+        """The player's turn axis (rad/s, left positive), where the env turns (``env.turn_rate`` set:
+        its policies observe the turn rate); elsewhere ignored, so that a walk that never learned to
+        turn is not asked to."""
+        if self._vec.turning:
+            self._vec.set_turn_rate(float(rate))
+
     def set_skill(self, name):
         """A skill key: make ``name`` active now, at its own target speed."""
         self._vec.set_skill([0], name)
@@ -75,7 +83,10 @@ class PlayerSkillEnv:
         """The vector env's info for agent 0, with the keys the renderer draws."""
         single = {key: info[key][0] for key in ("pelvis_position", "pelvis_velocity") if key in info}
         single.update(target_velocity=float(info["target_velocity"][0]), time=float(info["time"][0]),
-                      fell=bool(info["fell"][0]), skill=self.skill)
+                      fell=bool(info["fell"][0]), skill=self.skill,
+                      commanded_heading=float(info["commanded_heading"][0]))
+        if self._vec.turning:
+            single["turn_rate"] = float(info["turn_rate"][0])
         scene = self._vec.scene
         active = scene.contact_active[0] & (scene.contact_force[0, :, 2] > 0.0)
         single["contact_points"] = scene.contact_point[0, active].copy()

@@ -37,7 +37,10 @@ class BipedEnv(gymnasium.Env):
 
     def _single(self, info):
         single = {key: (value[0] if isinstance(value, np.ndarray) else value) for key, value in info.items()
-                  if key in ("pelvis_position", "pelvis_velocity", "target_velocity", "fell", "unstable", "time")}
+                  if key in ("pelvis_position", "pelvis_velocity", "target_velocity", "fell", "unstable", "time",
+                             "turn_rate", "commanded_heading")}
+        if not self._vec.turning:
+            single.pop("turn_rate", None)
         single["fell"] = bool(single["fell"])
         single["unstable"] = bool(single["unstable"])
         single["target_velocity"] = float(single["target_velocity"])
@@ -87,6 +90,12 @@ class BipedEnv(gymnasium.Env):
 
     def set_target_speed(self, speed):
         self._vec.set_target_velocity(speed)
+
+    def set_turn_rate(self, rate):
+        """The commanded turn rate (rad/s, left positive) from now on, where the env turns
+        (``env.turn_rate`` set); elsewhere ignored (its policy never observed one)."""
+        if self._vec.turning:
+            self._vec.set_turn_rate(rate)
 
     def set_skill(self, name):
         """Switch to another skill's reward, termination and target speed, keeping the state."""

@@ -442,6 +442,11 @@ class BipedVecEnv:
         ``speed`` is one number or one per agent given."""
         self.state.target[slice(None) if agents is None else agents] = np.asarray(speed, dtype=float)
 
+    @property
+    def turning(self):
+        """Whether the agents observe a commanded turn rate (``env.turn_rate`` set)."""
+        return self._turning
+
     def set_turn_rate(self, rate, agents=None):
         """Change the commanded turn rate (rad/s, counter-clockwise seen from above) now, for all
         agents or the given ones (the player's input): the commanded heading turns at it from the

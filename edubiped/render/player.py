@@ -3,8 +3,9 @@
 - :class:`EnvRenderer` turns a running ``BipedEnv`` into frames: it builds a :class:`SceneRenderer` from
   the env's model and, per call, reads ``env.shape_poses()`` and the step's ``info`` (HUD and overlays).
   The env's own ``render()`` uses it too.
-- :class:`PlayerControls` is the keyboard state (target speed, skill, pause, reset, push, overlays),
-  plain Python so that it is testable without a window.
+- :class:`PlayerControls` is the keyboard state (target speed and turn rate, skill, pause, reset,
+  push, overlays), plain Python so that it is testable without a window; :class:`CommandSchedule` a
+  scripted sequence of commands for headless runs.
 - :func:`play` runs episodes live or records them headless.
 """
 import time
@@ -16,12 +17,18 @@ from edubiped.render.scene import SceneRenderer
 
 SPEED_STEP = 0.1  # m/s per key press
 MAX_SPEED = 3.0
+TURN_STEP = 0.1  # rad/s per key press (Left: counter-clockwise seen from above)
+MAX_TURN = 1.0  # rad/s
 #: The target speed (m/s) a skill key sets for a skill that moves (stand sets 0).
 SKILL_KEY_SPEED = {"stand": 0.0, "walk": 1.0}
-#: What a headless recording of the multi-skill biped plays unless told otherwise (``--speeds``):
+#: What a headless recording of the multi-skill biped plays unless told otherwise (``--commands``):
 #: walk 5 s at 1 m/s, stand 4 s, walk again; the recording lasts DEFAULT_SCHEDULE_SECONDS.
 DEFAULT_SPEED_SCHEDULE = "0:1.0,5:0,9:1.0"
 DEFAULT_SCHEDULE_SECONDS = 14.0
+#: ... and for a walk that turns, a drive around a course: walk, turn left, speed up, slow down
+#: turning right, stand, walk again (DRIVE_SCHEDULE_SECONDS).
+DRIVE_SCHEDULE = "0:1.0:0,4:1.0:0.5,8:1.4:0,12:0.6:-0.5,16:0:0,19:1.0:0"
+DRIVE_SCHEDULE_SECONDS = 24.0
 PUSH_NEWTONS = 300.0  # horizontal push on the pelvis from the `p` key
 PUSH_SECONDS = 0.1
 DEFAULT_SKILLS = ("stand", "walk")
@@ -32,6 +39,8 @@ DEFAULT_SKILLS = ("stand", "walk")
 KEY_TABLE = (
     ("Up", "target speed +0.1 m/s"),
     ("Down", "target speed -0.1 m/s (near 0: stand)"),
+    ("Left", "turn rate +0.1 rad/s (left; a walk that turns)"),
+    ("Right", "turn rate -0.1 rad/s (right)"),
     ("1..9", "pick a skill (1 stand, 2 walk at 1 m/s)"),
     ("space", "pause / resume"),
     ("r", "reset the episode"),
@@ -49,60 +58,72 @@ def key_table_text():
     return "\n".join(f"{key:>8}  {action}" for key, action in KEY_TABLE)
 
 
-class SpeedSchedule:
-    """A scripted target speed for headless runs: ``SpeedSchedule.parse("0:1.0,5:0,9:1.0")`` is 1 m/s
-    from 0 s, 0 (stand) from 5 s, 1 m/s again from 9 s. ``at(t)`` is the speed (m/s) at simulated
-    time t (s): the value of the last entry whose time is <= t."""
+class CommandSchedule:
+    """Scripted commands for headless runs: ``CommandSchedule.parse("0:1.0,5:0,9:1.0:0.5")`` is 1 m/s
+    from 0 s, 0 (stand) from 5 s, 1 m/s turning left at 0.5 rad/s from 9 s. ``at(t)`` is the
+    (speed m/s, turn rate rad/s) at simulated time t (s): those of the last entry whose time is <= t."""
 
-    def __init__(self, times, speeds):
+    def __init__(self, times, speeds, turns=None):
         self.times, self.speeds = tuple(float(t) for t in times), tuple(float(v) for v in speeds)
+        self.turns = tuple(float(w) for w in turns) if turns is not None else (0.0,) * len(self.times)
 
     @classmethod
     def parse(cls, text):
-        """From "TIME:SPEED,TIME:SPEED,...": times in s, increasing, the first 0; speeds in m/s in
-        [0, MAX_SPEED]. ValueError in one line naming the bad entry and what is valid."""
-        valid = (f"valid: comma-separated TIME:SPEED pairs, times in s increasing from 0, speeds in m/s "
-                 f"from 0 to {MAX_SPEED:g}, e.g. {DEFAULT_SPEED_SCHEDULE}")
-        times, speeds = [], []
+        """From "TIME:SPEED[:TURN],...": times in s, increasing, the first 0; speeds in m/s in
+        [0, MAX_SPEED]; turn rates in rad/s in [-MAX_TURN, MAX_TURN], 0 where not given. ValueError in
+        one line naming the bad entry and what is valid."""
+        valid = (f"valid: comma-separated TIME:SPEED or TIME:SPEED:TURN, times in s increasing from 0, speeds in "
+                 f"m/s from 0 to {MAX_SPEED:g}, turn rates in rad/s from -{MAX_TURN:g} to {MAX_TURN:g}, e.g. "
+                 f"{DRIVE_SCHEDULE}")
+        times, speeds, turns = [], [], []
         for entry in str(text).split(","):
-            time_text, colon, speed_text = entry.strip().partition(":")
+            fields = entry.strip().split(":")
             try:
-                time, speed = float(time_text), float(speed_text)
+                values = [float(field) for field in fields]
             except ValueError:
-                time = speed = None
-            if not colon or time is None or not (np.isfinite(time) and np.isfinite(speed)):
-                raise ValueError(f"{entry.strip()!r} is not TIME:SPEED; {valid}")
+                values = []
+            if len(fields) not in (2, 3) or len(values) != len(fields) or not np.isfinite(values).all():
+                raise ValueError(f"{entry.strip()!r} is not TIME:SPEED[:TURN]; {valid}")
+            time, speed, turn = values + [0.0] * (3 - len(values))
             if not 0.0 <= speed <= MAX_SPEED:
                 raise ValueError(f"speed {speed:g} in {entry.strip()!r} is out of range; {valid}")
+            if not -MAX_TURN <= turn <= MAX_TURN:
+                raise ValueError(f"turn rate {turn:g} in {entry.strip()!r} is out of range; {valid}")
             if (not times and time != 0.0) or (times and time <= times[-1]):
                 raise ValueError(f"time {time:g} in {entry.strip()!r} is out of order; {valid}")
             times.append(time)
             speeds.append(speed)
-        return cls(times, speeds)
+            turns.append(turn)
+        return cls(times, speeds, turns)
 
     def at(self, time):
-        index = int(np.searchsorted(self.times, time + 1e-9, side="right")) - 1
-        return self.speeds[max(index, 0)]
+        index = max(int(np.searchsorted(self.times, time + 1e-9, side="right")) - 1, 0)
+        return self.speeds[index], self.turns[index]
 
     def next_change_text(self, time):
         """"next: 0 m/s at 5 s" for the first change after time (s), or "" after the last."""
-        later = [(t, v) for t, v in zip(self.times, self.speeds) if t > time + 1e-9]
-        return f"next: {later[0][1]:g} m/s at {later[0][0]:g} s" if later else ""
+        later = [(t, v, w) for t, v, w in zip(self.times, self.speeds, self.turns) if t > time + 1e-9]
+        if not later:
+            return ""
+        t, v, w = later[0]
+        return f"next: {v:g} m/s{f', turn {w:g} rad/s' if w else ''} at {t:g} s"
 
     def __str__(self):
-        return ",".join(f"{t:g}:{v:g}" for t, v in zip(self.times, self.speeds))
+        return ",".join(f"{t:g}:{v:g}" + (f":{w:g}" if w else "") for t, v, w in zip(self.times, self.speeds, self.turns))
 
 
 class PlayerControls:
     """What the keys have asked for; the play loop reads and clears it every control step.
 
-    ``target_speed`` is the speed axis (m/s); a skill key sets ``skill`` and ``skill_requested`` and
+    ``target_speed`` is the speed axis (m/s) and ``turn_rate`` the turn axis (rad/s, left positive);
+    a skill key sets ``skill`` and ``skill_requested`` and
     moves the axis to the skill's speed (SKILL_KEY_SPEED: 0 for stand, 1 m/s for walk), so that an env
     whose axis picks the skill (``PlayerSkillEnv``) agrees with the key. ``speed_keys_used`` says that
-    Up/Down were pressed (the live viewer then stops following a scripted schedule)."""
+    an arrow key was pressed (the live viewer then stops following a scripted schedule)."""
 
-    def __init__(self, target_speed=0.0, skill="walk", skills=DEFAULT_SKILLS):
+    def __init__(self, target_speed=0.0, skill="walk", skills=DEFAULT_SKILLS, turn_rate=0.0):
         self.target_speed = float(target_speed)
+        self.turn_rate = float(turn_rate)
         self.skills = tuple(skills)
         self.skill = skill
         self.skill_requested = False
@@ -122,6 +143,10 @@ class PlayerControls:
             self.speed_keys_used = True
         elif key == "Down":
             self.target_speed = max(0.0, round(self.target_speed - SPEED_STEP, 3))
+            self.speed_keys_used = True
+        elif key in ("Left", "Right"):
+            step = TURN_STEP if key == "Left" else -TURN_STEP
+            self.turn_rate = min(MAX_TURN, max(-MAX_TURN, round(self.turn_rate + step, 3)))
             self.speed_keys_used = True
         elif key.isdigit() and key != "0":
             index = int(key) - 1
@@ -173,19 +198,21 @@ def body_weight_newtons(model, gravity=9.81):
     return float(total_mass()) * gravity if callable(total_mass) else DEFAULT_BODY_WEIGHT_N
 
 
-def target_velocity_vector(value):
-    """The target velocity as a world vector: a speed (m/s, along +x) or an (x, y[, z]) vector."""
+def target_velocity_vector(value, heading=0.0):
+    """The target velocity as a world vector: a speed (m/s) along the commanded ``heading`` (rad from
+    +x, counter-clockwise), or an (x, y[, z]) vector."""
     value = np.atleast_1d(np.asarray(value, dtype=float))
     vector = np.zeros(3)
     if value.size == 1:
-        vector[0] = value[0]
+        vector[0], vector[1] = value[0] * np.cos(heading), value[0] * np.sin(heading)
     else:
         vector[:min(3, value.size)] = value[:3]
     return vector
 
 
 def hud_from_info(info, skill=None, lesson=None):
-    """The HUD dict for one step: skill, target and actual forward speed, lesson, time."""
+    """The HUD dict for one step: skill, target and actual forward speed, the turn rate commanded
+    (where the env turns), lesson, time."""
     hud = {}
     skill = info.get("skill", skill)
     if skill is not None:
@@ -194,6 +221,8 @@ def hud_from_info(info, skill=None, lesson=None):
         hud["target_speed"] = float(np.linalg.norm(target_velocity_vector(info["target_velocity"])[:2]))
     if "pelvis_velocity" in info:
         hud["speed"] = float(np.linalg.norm(np.asarray(info["pelvis_velocity"])[:2]))
+    if "turn_rate" in info:
+        hud["turn_rate"] = float(info["turn_rate"])
     lesson = info.get("lesson", lesson)
     if lesson is not None:
         hud["lesson"] = lesson
@@ -239,7 +268,7 @@ class EnvRenderer:
             contact_forces=info.get("contact_forces") if overlays["contacts"] else None,
             assist_points=info.get("assist_points") if overlays["assist"] else None,
             assist_forces=info.get("assist_forces") if overlays["assist"] else None,
-            target_velocity=target_velocity_vector(info["target_velocity"])
+            target_velocity=target_velocity_vector(info["target_velocity"], info.get("commanded_heading", 0.0))
             if overlays["target"] and "target_velocity" in info else None,
         )
 
@@ -259,14 +288,17 @@ class EnvRenderer:
 # Commands to the env (duck-typed: an env without a method simply ignores that key)
 # ------------------------------------------------------------------------------------------------
 def apply_commands(env, controls):
-    """Forward a requested skill, then the target speed, to the env, if it supports them; then the
-    controls' skill is the env's active one (an env whose speed axis picks the skill may switch)."""
+    """Forward a requested skill, then the target speed and turn rate, to the env, if it supports
+    them; then the controls' skill is the env's active one (an env whose speed axis picks the skill
+    may switch)."""
     if controls.skill_requested or getattr(env, "skill", controls.skill) != controls.skill:
         controls.skill_requested = False
         if hasattr(env, "set_skill") and getattr(env, "skill", None) != controls.skill:
             env.set_skill(controls.skill)
     if hasattr(env, "set_target_speed"):
         env.set_target_speed(controls.target_speed)
+    if hasattr(env, "set_turn_rate"):
+        env.set_turn_rate(controls.turn_rate)
     controls.skill = getattr(env, "skill", controls.skill)
 
 
@@ -283,15 +315,15 @@ def apply_push(env, force):
 # ------------------------------------------------------------------------------------------------
 def play(make_env, policy, *, episodes=1, seconds=None, record=None, deterministic=True, skill="walk",
          speed=None, fps=None, window_size=(640, 480), policies_by_skill=None, on_episode_end=None,
-         speed_schedule=None, on_step=None):
+         schedule=None, on_step=None):
     """Run a policy in an env, live (record=None) or headless into record (an .mp4 or .gif path).
 
     make_env(render_mode) -> env with reset/step, ``model``, ``q`` and ``shape_poses()``; we render
     ourselves, so it is called with render_mode=None. policy.act(obs, deterministic) -> action; with
     ``policies_by_skill`` {skill: policy}, the env's active skill's policy acts (``policy`` where it
     has none). seconds caps each episode's simulated time (default: until the env ends it).
-    ``speed_schedule`` (a :class:`SpeedSchedule`) sets the target speed from each episode's time (in
-    the live viewer until Up or Down is pressed). ``on_step(time_s, env, info)`` is called after every
+    ``schedule`` (a :class:`CommandSchedule`) sets the target speed and turn rate from each
+    episode's time (in the live viewer until an arrow key is pressed). ``on_step(time_s, env, info)`` is called after every
     step (for tests and logs). Returns a list of per-episode dicts (steps, seconds, return, and
     ``skills``: the (time, skill) of each change of active skill). In the live viewer, episodes repeat
     until `q`.
@@ -319,7 +351,7 @@ def play(make_env, policy, *, episodes=1, seconds=None, record=None, determinist
         while (recorder is None and not controls.quit) or (recorder is not None and episode < episodes):
             summaries.append(_run_episode(env, policy, policies_by_skill, renderer, recorder, controls,
                                           seconds, control_dt, deterministic, seed=episode,
-                                          speed_schedule=speed_schedule, on_step=on_step))
+                                          schedule=schedule, on_step=on_step))
             if on_episode_end is not None:
                 on_episode_end(episode, summaries[-1])
             episode += 1
@@ -336,10 +368,10 @@ def play(make_env, policy, *, episodes=1, seconds=None, record=None, determinist
 
 
 def _run_episode(env, policy, policies_by_skill, renderer, recorder, controls, seconds, control_dt,
-                 deterministic, seed, speed_schedule=None, on_step=None):
+                 deterministic, seed, schedule=None, on_step=None):
     obs, info = env.reset(seed=seed)
-    if speed_schedule is not None and not controls.speed_keys_used:
-        controls.target_speed = speed_schedule.at(0.0)
+    if schedule is not None and not controls.speed_keys_used:
+        controls.target_speed, controls.turn_rate = schedule.at(0.0)
     apply_commands(env, controls)
     skill_changes = [(0.0, controls.skill)]
     steps, total_return, sim_time = 0, 0.0, 0.0
@@ -353,12 +385,12 @@ def _run_episode(env, policy, policies_by_skill, renderer, recorder, controls, s
             controls.reset_requested = False
             break
         if not (live and controls.paused):
-            if speed_schedule is not None and not controls.speed_keys_used:
-                controls.target_speed = speed_schedule.at(sim_time)
+            if schedule is not None and not controls.speed_keys_used:
+                controls.target_speed, controls.turn_rate = schedule.at(sim_time)
             apply_commands(env, controls)
             if controls.skill != skill_changes[-1][1]:
                 skill_changes.append((round(sim_time, 6), controls.skill))
-            if hasattr(env, "observation"):  # the target speed just set, not the last step's
+            if hasattr(env, "observation"):  # the command just set, not the last step's
                 obs = env.observation()
             pushed = apply_push(env, controls.take_push())
             active_policy = policies_by_skill.get(controls.skill, policy)
@@ -372,8 +404,8 @@ def _run_episode(env, policy, policies_by_skill, renderer, recorder, controls, s
             if on_step is not None:
                 on_step(sim_time, env, info)
             status = ("pushed  " if pushed else "") + ("paused" if controls.paused else "")
-            if speed_schedule is not None and not controls.speed_keys_used:
-                status += speed_schedule.next_change_text(sim_time)
+            if schedule is not None and not controls.speed_keys_used:
+                status += schedule.next_change_text(sim_time)
             renderer.scene.set_status(status)
         else:
             renderer.scene.set_status("paused (space)")
@@ -409,7 +441,7 @@ def bind_player_keys(scene, controls):
             scene.set_key_table_visible(controls.show_keys)
         return handler
 
-    ours = ["Up", "Down", "space", "r", "p", "c", "a", "g", "h", "q", "Escape"] + [str(d) for d in range(1, 10)]
+    ours = ["Up", "Down", "Left", "Right", "space", "r", "p", "c", "a", "g", "h", "q", "Escape"] + [str(d) for d in range(1, 10)]
     for key in ours:
         iren.clear_events_for_key(key)  # drop pyvista's own binding (Up/Down zoom, q close-prep)
         scene.plotter.add_key_event(key, on_key(key))
