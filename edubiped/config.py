@@ -175,6 +175,10 @@ MULTISKILL_KEYS = {
     "switch_timeout": (float, 1.0, _in(0.0, 60.0), "seconds in [0, 60] (a timed switch happens by then)"),
     # ML-Agents gives each behaviour its own hyperparameters; here a policy's differ from [ppo] where
     # this says so (checked against [ppo]'s keys when the run is built, edubiped.rl.multiskill.check_multiskill)
+    "skill_env": (object, {}, lambda x: isinstance(x, dict) and all(isinstance(v, dict) for v in x.values()),
+                  "a table of tables, {SKILL = {ENV_KEY = value, ...}}: a skill's [env] keys that differ from [env] "
+                  "(target_velocity, turn_rate, termination_height, termination_angle, reward), e.g. "
+                  "{stand = {reward = \"upright_stand\"}}"),
     "policy_ppo": (object, {}, lambda x: isinstance(x, dict) and all(isinstance(v, dict) for v in x.values()),
                    "a table of tables, {POLICY = {PPO_KEY = value, ...}}: a policy's [ppo] keys that differ "
                    "from [ppo], e.g. {stand = {num_layers = 3, hidden_units = 512}}"),

@@ -43,6 +43,7 @@ DecisionRules = namedtuple("DecisionRules", [
     "swing_seconds",  # s: the air time a step should last (the air_time and gait_contact terms)
     "gait_period",  # s: the gait clock's stride period (0 = no clock, and no gait_clock observed)
     "turn_at",  # where the observation holds the commanded turn rate (-1: it does not)
+    "yaw_smoothing",  # Δt / τ: the share of a decision in the yaw rate's running average (TURN_AVERAGE_SECONDS)
     # the skills' reward compositions (rewards.skill_weight_tables): the union of their terms
     # (positions in TERMS), and per skill the union rows of its terms, their weights, their count
     "term_positions", "skill_term_rows", "skill_term_weights", "skill_term_counts",
@@ -67,13 +68,19 @@ DecisionOutput = namedtuple("DecisionOutput", [
     "hip_pitch_velocity",  # (N, 2) rad/s
     "clock_time",  # (N,) s on the gait clock (rewards.gait_phase): since the episode began or the skill switched
     "path_lateral",  # (N,) m: the pelvis' drift off the commanded path, across the commanded heading
-    "yaw_rate",  # (N,) rad/s: the pelvis' angular velocity about the vertical (as the policy sees it)
+    "yaw_rate",  # (N,) rad/s: the pelvis' yaw rate, its running average over about TURN_AVERAGE_SECONDS
 ])
+
+#: τ (s) of the yaw rate's running average that the ``turn`` reward term reads, ω̄ ← ω̄ + (Δt / τ)(ω_z - ω̄):
+#: the pelvis swings about the vertical with every stride (the shipped walk, straight on: mean |ω_z|
+#: 0.27 rad/s), and averaged over half a stride what is left is 0.047 rad/s, under the commands' 0.1.
+TURN_AVERAGE_SECONDS = 0.5
+
 
 @njit(cache=True)
 def restart_kernel(tree_fields, agents, start_noise, q, v, body_contact, rules_fields, drive_target,
                    external_force, history, steps, episode_return, last_touchdown, feet_before, foot_air_time,
-                   push_left, target, turn, command, obs, pose):
+                   push_left, target, turn, command, yaw_average, obs, pose):
     """Start the episodes of ``agents``, already reset in the scene to the ready stance at rest:
     add ``start_noise[k]`` (joint angles, rad, then rates, rad/s) to the actuated joints, PD targets
     at the middle of the action ranges, no push, the start position all through ``history``, the
@@ -98,6 +105,7 @@ def restart_kernel(tree_fields, agents, start_noise, q, v, body_contact, rules_f
         feet_before[k] = False
         foot_air_time[k] = 0.0
         command[k, 0], command[k, 1], command[k, 2] = 0.0, q[k, 0], q[k, 1]
+        yaw_average[k] = 0.0
         observe_agent(tree, workspace, q[k], v[k], body_contact[k], rules, history[k], steps[k], 0, target[k],
                       command[k], turn[k], obs[k], pose[k])
 
@@ -165,7 +173,7 @@ def _fell(pelvis_height, torso_up, non_foot_contact, rules, skill):
 
 @no_refcount_jit
 def _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace, blown_up_row, q, v, status,
-                   body_contact, history, steps, target, turn, command, last_touchdown, feet_before, foot_air_time, obs,
+                   body_contact, history, steps, target, turn, command, yaw_average, last_touchdown, feet_before, foot_air_time, obs,
                    pose, agent_skill, switch_step):
     """After the physics of a decision, for agents first..last-1: count the decision, record the
     pelvis position in ``history``, advance the commanded path (``follow_command``), observe (``obs``,
@@ -196,7 +204,9 @@ def _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace
         heading_cos, heading_sin = math.cos(command[k, 0]), math.sin(command[k, 0])
         out.path_lateral[k] = (-heading_sin * (pose[k, POSE.pelvis_position] - command[k, 1])
                                + heading_cos * (pose[k, POSE.pelvis_position + 1] - command[k, 2]))
-        out.yaw_rate[k] = row[AT.body_angular_velocity + 2]  # the pelvis' ω_z: heading axes keep world z
+        # the pelvis' ω_z (heading axes keep the world's z), averaged
+        yaw_average[k] += rules.yaw_smoothing * (row[AT.body_angular_velocity + 2] - yaw_average[k])
+        out.yaw_rate[k] = yaw_average[k]
         for side in range(2):  # the rates as the policy sees them (float32)
             hip_pitch_velocity[k, side] = row[AT.joint_velocity + hip_pitch[side]]
         left, right = body_contact[k, left_foot], body_contact[k, right_foot]
@@ -216,19 +226,19 @@ def _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace
 
 @njit(cache=True)
 def finish_agents_kernel(first, last, tree_fields, rules_fields, out_fields, q, v, status, body_contact,
-                         history, steps, target, turn, command, last_touchdown, feet_before, foot_air_time, obs, pose,
+                         history, steps, target, turn, command, yaw_average, last_touchdown, feet_before, foot_air_time, obs, pose,
                          agent_skill, switch_step):
     """``_finish_agents`` for agents first..last-1 with a fresh workspace: it allocates nothing
     itself, so it runs without Numba's reference counting (``physics.compile``)."""
     workspace = observation_workspace(Tree(*tree_fields), DecisionRules(*rules_fields).bodies.shape[0])
     _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace, np.empty(obs.shape[1], obs.dtype),
-                   q, v, status, body_contact, history, steps, target, turn, command, last_touchdown, feet_before,
+                   q, v, status, body_contact, history, steps, target, turn, command, yaw_average, last_touchdown, feet_before,
                    foot_air_time, obs, pose, agent_skill, switch_step)
 
 
 @njit(cache=True, parallel=True)
 def finish_agents_parallel_kernel(n_chunks, tree_fields, rules_fields, out_fields, q, v, status, body_contact,
-                                  history, steps, target, turn, command, last_touchdown, feet_before, foot_air_time, obs,
+                                  history, steps, target, turn, command, yaw_average, last_touchdown, feet_before, foot_air_time, obs,
                                   pose, agent_skill, switch_step):
     """``finish_agents_kernel`` for all agents, in ``n_chunks`` chunks spread over numba's threads.
     Compiled only when first used with several agents and threads, as the physics' parallel stepper."""
@@ -236,7 +246,7 @@ def finish_agents_parallel_kernel(n_chunks, tree_fields, rules_fields, out_field
     for chunk in prange(n_chunks):
         finish_agents_kernel(chunk * n // n_chunks, (chunk + 1) * n // n_chunks, tree_fields, rules_fields,
                              out_fields, q, v, status, body_contact, history, steps, target, turn, command,
-                             last_touchdown, feet_before, foot_air_time, obs, pose, agent_skill, switch_step)
+                             yaw_average, last_touchdown, feet_before, foot_air_time, obs, pose, agent_skill, switch_step)
 
 
 @njit(cache=True)

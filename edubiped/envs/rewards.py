@@ -283,13 +283,18 @@ WALK = {**{name: weight for name, weight in PAPER_WALK.items() if name != "phase
 #: without it, 0.23 with it (the shipped biped's second stage, docs/results.md).
 STAND = {"upright": 1.0, "forward": 0.5, "time_alive": 1.0, "velocity": 1.0, "lateral_velocity": 1.0,
          "effort": 0.05, "height": 1.0, "termination": 1.0}
+#: The stand held upright and still: the stand's terms with the height charged ten times as much
+#: (under env.height_threshold) and the velocities twice, for a stand that does not crouch and comes
+#: to rest after a walk. Trained beside the walk (biped.toml, ``multiskill.skill_env``).
+UPRIGHT_STAND = {**STAND, "height": 10.0, "velocity": 2.0, "lateral_velocity": 2.0}
 #: The walk under a player's commands (joystick.toml): the walk's reward, and the turn rate tracked.
 #: Its velocity, forward and deviation terms are the walk's, measured along and across the commanded
 #: heading, so they also hold the biped to the turning path.
 JOYSTICK = {**WALK, "turn": 1.0}
 #: The reward compositions by name: ``[env] reward = "paper_walk"`` picks one (a table of weights
 #: gives any other).
-COMPOSITIONS = {"walk": WALK, "paper_walk": PAPER_WALK, "stand": STAND, "joystick": JOYSTICK}
+COMPOSITIONS = {"walk": WALK, "paper_walk": PAPER_WALK, "stand": STAND, "joystick": JOYSTICK,
+                "upright_stand": UPRIGHT_STAND}
 
 
 def reward_table():

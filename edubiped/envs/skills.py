@@ -5,6 +5,7 @@ A skill is a name and
 - ``reward``: its reward composition, {term: weight} over the terms of ``edubiped.envs.rewards``;
 - ``target_velocity``: the env's target speed at an episode's start (m/s along +x, or [low, high]
   to draw one per episode), as in a single-skill run;
+- ``turn_rate``: its commanded turn rate (rad/s, or [low, high]; None: it is not asked to turn);
 - ``speed_range``: (low, high) m/s, the target speeds a ``ControllerAgent`` may ask of it (the
   heuristic draws v̂ ~ U(low, high); the player's speed axis is clipped into it);
 - ``termination_height`` (m) and ``termination_angle`` (degrees): its early-termination rule;
@@ -22,7 +23,7 @@ from dataclasses import dataclass, field
 from edubiped.envs import rewards
 
 #: The env keys a skill sets (the rest of ``[env]`` is common to every skill of an env).
-PER_SKILL_ENV_KEYS = ("target_velocity", "termination_height", "termination_angle", "reward")
+PER_SKILL_ENV_KEYS = ("target_velocity", "turn_rate", "termination_height", "termination_angle", "reward")
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,7 @@ class Skill:
     termination_angle: float
     curriculum: str
     ppo: dict = field(default_factory=dict)
+    turn_rate: object = None
 
     def env_defaults(self):
         """The env keys this skill sets: what ``resolve_config`` lays over the common defaults."""

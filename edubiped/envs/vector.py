@@ -24,7 +24,7 @@ from edubiped.envs import rewards
 from edubiped.envs.assistance import Assistance
 from edubiped.envs.config import resolve_config
 from edubiped.envs.kernels import (
-    DecisionOutput, DecisionRules, begin_decision_kernel, finish_agents_kernel, finish_agents_parallel_kernel,
+    TURN_AVERAGE_SECONDS, DecisionOutput, DecisionRules, begin_decision_kernel, finish_agents_kernel, finish_agents_parallel_kernel,
     restart_kernel, reward_kernel,
 )
 from edubiped.envs.observations import (
@@ -50,6 +50,7 @@ AgentState = namedtuple("AgentState", (
     "turn",            # (N,) the commanded turn rate, rad/s (counter-clockwise seen from above)
     "command",         # (N, 3) the commanded heading ψ̂ (rad) and a point x, y (m) of the commanded path
     "next_command",    # (N,) s until a new command is drawn (env.command_interval > 0)
+    "yaw_average",     # (N,) rad/s the pelvis' yaw rate, averaged (kernels.TURN_AVERAGE_SECONDS)
     "last_touchdown",  # (N,) the decision of the last touchdown (-1: none yet)
     "feet_before",     # (N, 2) left and right foot on the ground at the last decision
     "foot_air_time",   # (N, 2) s each foot has been off the ground
@@ -68,7 +69,7 @@ def agent_state(n, window, observation_size, skills, start_skill):
     return AgentState(
         agent_skill=np.full(n, start_skill, np.int64), history=np.zeros((n, window + 1, 2)),
         steps=np.zeros(n, np.int64), switch_step=np.full(n, NO_SWITCH), episode_return=np.zeros(n),
-        target=np.zeros(n), turn=np.zeros(n), command=np.zeros((n, 3)), next_command=np.zeros(n),
+        target=np.zeros(n), turn=np.zeros(n), command=np.zeros((n, 3)), next_command=np.zeros(n), yaw_average=np.zeros(n),
         last_touchdown=np.full(n, -1), feet_before=np.zeros((n, 2), bool),
         foot_air_time=np.zeros((n, 2)), push_left=np.zeros(n), next_push=np.zeros(n),
         obs=np.zeros((n, observation_size), np.float32), pose=np.zeros((n, POSE_SIZE)), start_x=np.zeros(n),
@@ -92,7 +93,9 @@ class BipedVecEnv:
     among them) each agent has its own active skill, ``agent_skill[k]`` (an index into ``skills``),
     changed by ``set_skill(agents, name)`` without a reset. Its reward composition and termination
     rule are those of its active skill: the kernels read per-skill tables indexed by it, so an env of
-    one skill computes exactly what it always did. The skills share every other ``[env]`` key.
+    one skill computes exactly what it always did. The skills share every other ``[env]`` key but
+    those of ``PER_SKILL_ENV_KEYS``, which ``skill_config`` {skill: {key: value}} may set per skill
+    (over ``config``).
     ``curriculum``: one ``curriculum.Curriculum`` (for every skill) or {skill: Curriculum}: a
     ``GlobalCurriculumController`` and a ``BalanceAssistant`` per skill, an agent assisted at the scale of
     its active skill's curriculum.
@@ -101,17 +104,20 @@ class BipedVecEnv:
     metadata = {"autoreset_mode": gymnasium.vector.AutoresetMode.SAME_STEP, "render_modes": []}
 
     def __init__(self, num_agents=8, skill="walk", config=None, seed=None, autoreset=True, curriculum=None,
-                 skills=None):
+                 skills=None, skill_config=None):
         if isinstance(num_agents, bool) or not isinstance(num_agents, (int, np.integer)) or num_agents < 1:
             raise ValueError(f"num_agents must be an integer >= 1, got {num_agents!r}")
         overrides = {key: value for key, value in (config or {}).items() if key != "skill"}
-        config = resolve_config(skill, config)
+        skill_config = skill_config or {}
+        skill = (config or {}).get("skill", skill)
+        config = resolve_config(skill, dict(config or {}, **skill_config.get(skill, {})))
         self.skill = config["skill"]  # the skill every agent starts in
         skills = (self.skill,) if skills is None else tuple(check_skill(name) for name in skills)
         if self.skill not in skills or len(set(skills)) != len(skills):
             raise ValueError(f"skills {skills!r} must name each skill once, {self.skill!r} among them")
         # every skill with its own defaults under the same overrides
-        skill_configs = {name: config if name == self.skill else resolve_config(name, overrides) for name in skills}
+        skill_configs = {name: config if name == self.skill else
+                         resolve_config(name, dict(overrides, **skill_config.get(name, {}))) for name in skills}
         self.num_envs = int(num_agents)
         self.autoreset = autoreset
         self.model = biped.build(friction=config["friction"])
@@ -181,7 +187,7 @@ class BipedVecEnv:
             if differing:
                 raise ValueError(f"skills {names[0]!r} and {name!r} differ in {differing}; the skills of one env "
                                  f"share every [env] key but {', '.join(PER_SKILL_ENV_KEYS)}")
-        turning = first["turn_rate"] is not None
+        turning = any(each["turn_rate"] is not None for each in configs.values())
         if hasattr(self, "observation_size") and observation_size(first["gait_period"], turning) != self.observation_size:
             raise ValueError(f"env.gait_period = {first['gait_period']!r} and env.turn_rate = {first['turn_rate']!r} "
                              f"would change the observation's size ({self.observation_size}); make a new env to "
@@ -211,6 +217,7 @@ class BipedVecEnv:
             height_threshold=float(config["height_threshold"]), swing_seconds=float(config["swing_seconds"]),
             gait_period=float(config["gait_period"]),
             turn_at=optional_starts(config["gait_period"] > 0.0, turning).get("turn_rate", -1),
+            yaw_smoothing=min(1.0, control_dt / TURN_AVERAGE_SECONDS),
             episode_seconds=config["episode_steps"] * control_dt,
             term_positions=term_positions, skill_term_rows=term_rows, skill_term_weights=term_weights,
             skill_term_counts=term_counts)
@@ -272,7 +279,7 @@ class BipedVecEnv:
                        scene.body_contact, self._rules_fields, scene.drive_target, scene.external_force,
                        self.state.history, self.state.steps, self.state.episode_return, self.state.last_touchdown, self.state.feet_before,
                        self.state.foot_air_time, self.state.push_left, self.state.target, self.state.turn,
-                       self.state.command, self.state.obs, self.state.pose)
+                       self.state.command, self.state.yaw_average, self.state.obs, self.state.pose)
         self.state.start_x[agents] = self.state.last_x[agents] = scene.q[agents, 0]
         self.state.skill_shares[agents] = 0.0
         self.state.switch_step[agents] = NO_SWITCH
@@ -318,7 +325,7 @@ class BipedVecEnv:
         self.total_steps += self.num_envs
         agents_args = (self._tree_fields, self._rules_fields, self._out_fields, scene.q, scene.v, scene.status,
                        scene.body_contact, self.state.history, self.state.steps, self.state.target, self.state.turn,
-                       self.state.command, self.state.last_touchdown,
+                       self.state.command, self.state.yaw_average, self.state.last_touchdown,
                        self.state.feet_before, self.state.foot_air_time, self.state.obs, self.state.pose, self.state.agent_skill,
                        self.state.switch_step)
         threads = numba.get_num_threads()
@@ -457,7 +464,8 @@ class BipedVecEnv:
         """Make ``skill`` the active skill of ``agents`` (an index array, a mask or None for all) now,
         without a reset: from the next decision their reward and termination are the skill's. The
         target speed becomes ``target_velocity`` (a number or one per agent), or if None the skill's
-        own (the middle of a [low, high] range)."""
+        own (the middle of a [low, high] range); the turn rate becomes the skill's own likewise (0 for
+        a skill not asked to turn)."""
         check_skill(skill)
         if skill not in self.skills:
             raise ValueError(f"skill {skill!r} is not one of this env's skills; valid: {', '.join(self.skills)}")
@@ -470,6 +478,8 @@ class BipedVecEnv:
             target = self._skill_configs[skill]["target_velocity"]
             target_velocity = sum(target) / 2 if isinstance(target, (list, tuple)) else target
         self.set_target_velocity(target_velocity, agents)
+        turn = self._skill_configs[skill]["turn_rate"]
+        self.set_turn_rate(sum(turn) / 2 if isinstance(turn, (list, tuple)) else (turn or 0.0), agents)
 
     def pelvis_positions(self):
         """(N, 3) each agent's pelvis position now (world, m): after a step, an agent whose episode

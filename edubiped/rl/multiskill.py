@@ -52,7 +52,7 @@ from edubiped.rl.ppo import (ActorCritic, RunningObsNormalizer, TrainedPolicy, a
 from edubiped.rl.symmetry import symmetry_maps
 from edubiped.envs import BipedVecEnv
 from edubiped.envs.controller import FOOT_EVENTS, ControllerAgent, HeuristicInput
-from edubiped.envs.skills import SKILL_TABLE
+from edubiped.envs.skills import PER_SKILL_ENV_KEYS, SKILL_TABLE
 from edubiped.rl import checkpoints
 
 FORMAT = "edubiped-multiskill-v1"
@@ -87,6 +87,15 @@ def check_multiskill(config):
     if config["run"]["device"] != "cpu":  # its rollouts, values and updates are CPU tensors
         raise ConfigError(f"run.device = {config['run']['device']!r}: a multi-skill run trains on the CPU; "
                           "set run.device = \"cpu\"")
+    for name, keys in table["skill_env"].items():
+        if name not in table["skills"]:
+            raise ConfigError(f"multiskill.skill_env names {name!r}, which is not a skill of this run; valid: "
+                              f"{', '.join(table['skills'])}")
+        for key, value in keys.items():
+            if key not in PER_SKILL_ENV_KEYS:
+                raise ConfigError(f"multiskill.skill_env.{name}.{key}: {key} is one for every skill; set it in [env] "
+                                  f"(per skill: {', '.join(PER_SKILL_ENV_KEYS)})")
+            config_module.check_value("env", key, value)
     for name, keys in table["policy_ppo"].items():
         if name not in policy_names(table):
             raise ConfigError(f"multiskill.policy_ppo names {name!r}, which is not a policy of this run; valid: "
@@ -146,7 +155,8 @@ def make_multiskill_env(config, seed=None, num_agents=None, assisted=True, episo
                                            enabled=True)) for name in table["skills"]}
     try:
         return BipedVecEnv(num_agents or config["env"]["num_agents"], skill=skills_at(table, 0)[0],
-                           config=env_table, seed=seed, skills=table["skills"], curriculum=curricula)
+                           config=env_table, seed=seed, skills=table["skills"], curriculum=curricula,
+                           skill_config=table["skill_env"])
     except ValueError as error:
         raise ConfigError(f"[env]: {error}") from None
 
