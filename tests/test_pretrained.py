@@ -68,6 +68,8 @@ def test_the_short_acceptance_run():
     switching = report["switching"]
     assert switching["seconds"] == SHORT["switching_seconds"]
     assert switching["survived"] >= n - 2 and switching["switches"] >= n * SHORT["switching_seconds"] / 4
+    drive = report["drive"]  # the scripted drive's first 30 s: walk, turn, speed up, slow down, stand, walk
+    assert drive["seconds"] == SHORT["switching_seconds"] and drive["survived"] >= n - 2 and drive["switches"] >= n
 
 
 def test_the_switching_controller_stands_where_the_target_is_zero_and_walks_elsewhere():
@@ -92,8 +94,13 @@ def test_a_candidate_run_is_checked_on_every_acceptance_figure(tmp_path):
                 "stand": pretrained.load_candidate("stand", str(tmp_path / "stand-run"))}  # what --policy loads
     report = pretrained.acceptance(seeds=2, seconds=4.5, policies=policies, switching_seconds=6.0)
     assert report["stand"]["episodes"] == 2 and report["stand_pushed"]["push"] == pretrained.PUSH
-    assert set(report["stand"]["checks"]) == {"survive 2 of 2", "mean |velocity| under 0.1 m/s"}
-    assert report["switching"]["seconds"] == 6.0 and set(report) == {"walk", "stand", "stand_pushed", "switching"}
+    assert set(report["stand"]["checks"]) == {"survive 2 of 2", "pelvis at 95% of standing or more",
+                                              "mean |velocity| under 0.05 m/s"}
+    assert report["switching"]["seconds"] == 6.0 and list(report) == list(pretrained.CHECKS)
+    assert report["drive"]["seconds"] == pretrained.DRIVE_SECONDS and report["drive"]["commands"] == pretrained.DRIVE
+    for speed in pretrained.TRACKING["speeds"]:
+        row = report[f"follow_speed_{speed:.1f}"]
+        assert row["target_velocity"] == speed and row["episodes"] == 2 and "mean_speed_second_half" in row
     assert report["switching"]["switches"] >= 1 or report["switching"]["survived"] < 2
     bad = CliRunner().invoke(main, ["evaluate", "--pretrained", "--policy", f"jump={tmp_path / 'stand-run'}"])
     assert bad.exit_code != 0 and "expected SKILL=RUN with SKILL one of walk, stand" in bad.output

@@ -129,24 +129,29 @@ def register(main, bench):
     @click.option("--seconds", default=None, type=click.FloatRange(min=0.1),
                   help="Simulated seconds per episode: with --switching (default 60) or --pretrained (default 20).")
     @click.option("--switching-seconds", default=None, type=click.FloatRange(min=0.1),
-                  help="With --pretrained: simulated seconds of each episode of the switching check "
-                       "(default 60).")
+                  help="With --pretrained: simulated seconds of each episode of the switching check and "
+                       "the scripted drive (default 60).")
+    @click.option("--plots", "plots_dir", default=None, type=click.Path(file_okay=False),
+                  help="With --pretrained: draw the scripted drive's first episode to PLOTS/commands.png (commanded "
+                       "against walked speed and turn rate) and PLOTS/footfalls.png (each foot's stance over time).")
     @click.option("--policy", "candidates", multiple=True, metavar="SKILL=RUN",
                   help="With --pretrained: check this run's policy for SKILL (walk or stand) instead of the "
                        "shipped one; RUN a single-skill run, a .pt, or a multi-skill run holding SKILL.")
     def evaluate(run, pretrained, episodes, seed, checkpoint, num_agents, stochastic, results_dir, as_json,
-                 switching, seconds, switching_seconds, candidates):
+                 switching, seconds, switching_seconds, plots_dir, candidates):
         """Evaluate a trained run: forward speed, distance, falls, episode length, reward terms, gait."""
         from edubiped.progress import Progress, format_seconds
         from edubiped.rl.training import evaluate_run
 
         if candidates and not pretrained:
             raise click.UsageError("--policy SKILL=RUN goes with --pretrained")
+        if plots_dir is not None and not pretrained:
+            raise click.UsageError("--plots goes with --pretrained")
         if switching_seconds is not None and not pretrained:
             raise click.UsageError("--switching-seconds goes with --pretrained (a multi-skill RUN takes --seconds)")
         if pretrained:
             _evaluate_pretrained(episodes, 20.0 if seconds is None else seconds, as_json, candidates, checkpoint,
-                                 results_dir, switching_seconds)
+                                 results_dir, switching_seconds, plots_dir)
             return
         if run is None:
             raise click.UsageError("give a RUN (a run folder or id) or --pretrained")
@@ -191,7 +196,7 @@ def register(main, bench):
                 click.echo(f"{key:<26} {_format_value(value)}")
 
     def _evaluate_pretrained(seeds, seconds, as_json, candidates=(), checkpoint="latest", results_dir="results",
-                             switching_seconds=None):
+                             switching_seconds=None, plots_dir=None):
         from edubiped.pretrained import acceptance, available, load, load_candidate
 
         with one_line_errors():
@@ -199,7 +204,14 @@ def register(main, bench):
             for text in candidates:
                 skill, _, source = text.partition("=")
                 policies[skill] = load_candidate(skill, source, checkpoint, results_dir)
-            report = acceptance(seeds=seeds, seconds=seconds, policies=policies, switching_seconds=switching_seconds)
+            trace = {} if plots_dir is not None else None
+            report = acceptance(seeds=seeds, seconds=seconds, policies=policies, switching_seconds=switching_seconds,
+                                drive_seconds=switching_seconds, trace=trace)
+            if trace:
+                from edubiped.rl.plots import plot_commands
+
+                for path in plot_commands(trace, plots_dir):
+                    click.echo(f"wrote {path}", err=as_json)
         if as_json:
             click.echo(json.dumps(report))
             return
@@ -217,6 +229,9 @@ def register(main, bench):
                        f"forward speed {row['mean_forward_speed']:.2f} m/s, mean |velocity| "
                        f"{row['mean_abs_velocity']:.2f} m/s, largest drift {row['max_drift']:.2f} m: "
                        f"{'PASS' if row['passed'] else 'FAIL'}")
+            for name in ("mean_speed_second_half", "mean_yaw_rate", "pelvis_height_ratio"):
+                if name in row:
+                    click.echo(f"  {name.replace('_', ' '):<28} {_format_value(row[name])}")
             for name, ok in row["checks"].items():
                 click.echo(f"  {'pass' if ok else 'FAIL'}  {name}")
             for name, figure in (row.get("gait") or {}).items():

@@ -440,7 +440,8 @@ class BipedVecEnv:
             "pelvis_position": pose[:, POSE_SLICES["pelvis_position"]].copy(),
             "pelvis_velocity": pose[:, POSE_SLICES["pelvis_velocity"]].copy(),
             "target_velocity": self.state.target.copy(), "turn_rate": self.state.turn.copy(),
-            "commanded_heading": self.state.command[:, 0].copy(), "fell": fell, "unstable": unstable,
+            "commanded_heading": self.state.command[:, 0].copy(), "yaw_rate": self._out.yaw_rate.copy(),
+            "fell": fell, "unstable": unstable,
             "reward_terms": terms, "time": time,
         }
 

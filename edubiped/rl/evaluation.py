@@ -25,8 +25,11 @@ Which episodes: by default one per agent (an agent whose episode ends waits for 
 kept; with ``decisions`` = T every agent acts for T decisions, going on after a fall, and the
 episodes under way at the end are kept as cut. Pushes (``push``: force N, duration s, every s, in a
 random horizontal direction), switches between stand and walk after random waits
-(``switch_every``: (low, high) s) and a ``controller`` that switches after each step (a
-``ControllerAgent``: its ``decide(done)``) are options; ``on_step`` and ``on_switch`` see every step.
+(``switch_every``: (low, high) s), scripted ``commands`` (a function of the time, s, to the commanded
+speed, m/s, and turn rate, rad/s, for every agent: a speed under ``STAND_BELOW`` makes stand the
+active skill where the env has it, a larger one walk) and a ``controller`` that switches after each
+step (a ``ControllerAgent``: its ``decide(done)``) are options; ``on_step`` and ``on_switch`` see
+every step.
 
 The acceptance of the shipped policies (``edubiped.pretrained``), a run's evaluation
 (``training.evaluate_run``), the evaluation under switching of a multi-skill run
@@ -39,6 +42,9 @@ from edubiped.biped.gait import GaitRecorder
 from edubiped.envs import BipedVecEnv
 from edubiped.envs.config import resolve_config
 
+#: m/s: a commanded speed under this is a stand (``run_episodes``'s ``commands``, as
+#: ``edubiped.pretrained.SwitchingController`` reads the observed target speed).
+STAND_BELOW = 0.05
 #: Per-episode records of ``run_episodes``, in order.
 RECORDS = ("agent", "fell", "cut", "time_alive", "length", "return", "distance", "forward_speed", "drift",
            "mean_abs_velocity", "switches", "target_velocity")
@@ -92,8 +98,25 @@ class _Episodes:
         return {name: np.asarray(column, dtype=types.get(name, float)) for name, column in zip(RECORDS, columns)}
 
 
+def _command(env, speed, turn, agents):
+    """The commanded speed (m/s) and turn rate (rad/s) for ``agents`` (a mask) now: in an env with
+    stand and walk, stand where the speed is under STAND_BELOW (turning 0), else walk; a switch of
+    skill only where it changes (``BipedVecEnv.set_skill``, which restarts the gait clock)."""
+    skills = getattr(env, "skills", ())
+    if "stand" in skills and "walk" in skills:
+        wanted = "stand" if abs(speed) < STAND_BELOW else "walk"
+        change = agents & (env.active_skills() != wanted)
+        if change.any():
+            env.set_skill(np.flatnonzero(change), wanted, target_velocity=speed)
+        turn = 0.0 if wanted == "stand" else turn
+    env.set_target_velocity(speed, agents)
+    if env.turning:
+        env.set_turn_rate(turn, agents)
+
+
 def run_episodes(env, policy, seed=0, gait=False, push=None, switch_every=None, walk_speed=1.0, rng_seed=None,
-                 episodes=None, decisions=None, controller=None, after_reset=None, on_step=None, on_switch=None):
+                 episodes=None, decisions=None, controller=None, after_reset=None, on_step=None, on_switch=None,
+                 commands=None):
     """Episodes of ``policy`` in ``env`` (module docstring); agent i seeded with ``seed`` + i, as
     ``BipedVecEnv.reset`` does. ``policy``: raw observations (N, obs_dim) -> actions (N, act_dim).
     ``switch_every`` (low, high) s: stand and walk switch after waits drawn from it, the target 0 or
@@ -129,6 +152,9 @@ def run_episodes(env, policy, seed=0, gait=False, push=None, switch_every=None, 
                 env.set_skill([k], other, target_velocity=walk_speed if other == "walk" else 0.0)
                 next_switch[k] += rng.uniform(*switch_every)
                 state.switches[k] += 1
+            obs = env.observation()
+        if commands is not None:
+            _command(env, *commands(now), running)
             obs = env.observation()
         obs, _, terminated, truncated, info = env.step(policy(obs))
         totals["decisions"] += int(running.sum())

@@ -95,3 +95,52 @@ def make_plots(run_dir):
                              + [f"{name}/{key}" for key in per_name for name in names],
                              f"{run_dir.name}: each skill and policy", out / "skills.png", columns=4))
     return [p for p in written if p is not None]
+
+
+def plot_commands(trace, directory):
+    """Two PNGs of one agent's drive (``edubiped.pretrained.acceptance``'s ``trace``) in ``directory``:
+    ``commands.png``, the commanded against the walked forward speed (m/s, along the commanded
+    heading) and turn rate (rad/s, the pelvis' yaw rate averaged over 0.5 s) over time, and
+    ``footfalls.png``, each foot's stance as bars over time (a walk's alternating steps; a stand's
+    two solid bars). Returns their paths."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    time = trace["time"]
+    fig, (speed_ax, turn_ax) = plt.subplots(2, 1, figsize=(9.0, 5.0), sharex=True)
+    speed_ax.plot(time, trace["target_velocity"], lw=2.0, color="0.6", label="commanded")
+    speed_ax.plot(time, trace["forward_speed"], lw=1.0, color="C0", label="walked")
+    speed_ax.set_ylabel("forward speed (m/s)")
+    turn_ax.plot(time, trace["turn_rate"], lw=2.0, color="0.6", label="commanded")
+    turn_ax.plot(time, trace["yaw_rate"], lw=1.0, color="C1", label="turned")
+    turn_ax.set_ylabel("turn rate (rad/s)")
+    turn_ax.set_xlabel("time (s)")
+    for ax in (speed_ax, turn_ax):
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    fig.suptitle("commanded and walked")
+    fig.tight_layout()
+    commands_path = directory / "commands.png"
+    atomic_write(commands_path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(9.0, 1.8))
+    dt = time[1] - time[0] if len(time) > 1 else 1.0
+    for row, name in enumerate(("right_down", "left_down")):
+        spans, start = [], None
+        for t, down in zip(time, trace[name]):
+            if down and start is None:
+                start = t
+            elif not down and start is not None:
+                spans.append((start, t - start))
+                start = None
+        if start is not None:
+            spans.append((start, time[-1] + dt - start))
+        ax.broken_barh(spans, (row + 0.15, 0.7), color="C2" if row else "C3")
+    ax.set_yticks([0.5, 1.5], ["right foot", "left foot"])
+    ax.set_xlabel("time (s)")
+    ax.set_title("footfalls: each foot's stance")
+    ax.grid(axis="x", alpha=0.3)
+    fig.tight_layout()
+    feet_path = directory / "footfalls.png"
+    atomic_write(feet_path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
+    plt.close(fig)
+    return commands_path, feet_path
