@@ -118,6 +118,8 @@ def multiskill_env_factory(policies, start_skill, assist=False, seconds=None, ep
 
     shared = ("skill", "num_agents") + PER_SKILL_ENV_KEYS  # each skill keeps its own reward and target
     env_table = {key: value for key, value in config.get("env", {}).items() if key not in shared}
+    # ... and the commands its policy was trained on: a walk that turns, on a range of speeds
+    skill_config = {name: multiskill.trained_commands(policy, name) for name, policy in policies.items()}
     if seconds or episode_steps:
         env_table["episode_steps"] = episode_steps_for(env_table, seconds) if seconds else episode_steps
     skills = tuple(policies)
@@ -128,7 +130,7 @@ def multiskill_env_factory(policies, start_skill, assist=False, seconds=None, ep
             curricula = {name: Curriculum(dict(load_config(SKILL_TABLE[name].curriculum)["curriculum"], enabled=True))
                          for name in skills}
         return PlayerSkillEnv(BipedVecEnv(1, skill=start_skill, skills=skills, config=env_table,
-                                          autoreset=False, curriculum=curricula))
+                                          autoreset=False, curriculum=curricula, skill_config=skill_config))
 
     return make_env
 

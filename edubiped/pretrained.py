@@ -29,7 +29,7 @@ from edubiped.config import ConfigError
 from edubiped.envs.observations import OBSERVATION_SLICES
 from edubiped.render.player import CommandSchedule
 from edubiped.rl.checkpoints import CheckpointError, find_checkpoint
-from edubiped.rl.multiskill import load_checkpoint as load_multiskill, load_skill_policies
+from edubiped.rl.multiskill import load_checkpoint as load_multiskill, load_skill_policies, trained_commands
 
 #: The skills a shipped policy may exist for, in the order ``acceptance`` checks them.
 SKILLS = ("walk", "stand")
@@ -161,8 +161,7 @@ DRIVE_SECONDS = 60.0
 def turns(policy):
     """Whether ``policy`` was trained to turn: its env had a commanded turn rate (``env.turn_rate``),
     so its observation carries one (a bare callable: no)."""
-    config = (getattr(policy, "metadata", None) or {}).get("config") or {}
-    return (config.get("env") or {}).get("turn_rate") is not None
+    return trained_commands(policy, "walk").get("turn_rate") is not None
 
 
 def _episodes(skill, policy, seeds, seconds, first_seed=0, gait=False, push=None, switch_every=None,

@@ -74,13 +74,17 @@ def speed_ranges(skills):
 
 class PlayerInput:
     """The player's speed axis as the skill and speed parameter (module docstring). Set ``speed``
-    (m/s) from the keys; ``choose(speed)`` gives (skill, target speed)."""
+    (m/s) from the keys; ``choose(speed)`` gives (skill, target speed). ``ranges`` {skill: (low,
+    high)} m/s: a skill's speeds where they are not the skill table's (a walk trained on a wider
+    range of commanded speeds)."""
 
     steers_speed = True  # the axis also sets the target speed within the skill, at every decision
 
-    def __init__(self, skills, stand_threshold=0.2, speed=0.0):
+    def __init__(self, skills, stand_threshold=0.2, speed=0.0, ranges=None):
         self.skills = tuple(skills)
         self.ranges = speed_ranges(self.skills)
+        for name, (low, high) in (ranges or {}).items():
+            self.ranges[self.skills.index(name)] = (low, high)
         self.stand_threshold = float(stand_threshold)
         self.speed = float(speed)
         holds_zero = [i for i, (low, high) in enumerate(self.ranges) if low <= 0.0 <= high]

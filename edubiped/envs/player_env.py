@@ -29,7 +29,10 @@ class PlayerSkillEnv:
         self._vec = vec_env
         self._vec.autoreset = False  # play resets itself when an episode ends
         extra = {} if stand_threshold is None else {"stand_threshold": stand_threshold}
-        self.player_input = PlayerInput(vec_env.skills, **extra)
+        # a skill trained on a range of commanded speeds is driven within it
+        ranges = {name: tuple(config["target_velocity"]) for name, config in vec_env.skill_configs.items()
+                  if isinstance(config["target_velocity"], (list, tuple))}
+        self.player_input = PlayerInput(vec_env.skills, ranges=ranges, **extra)
         self.controller = ControllerAgent(vec_env, self.player_input, "global", switch_at, switch_timeout)
         self.skills = tuple(vec_env.skills)
         self.model = vec_env.model
@@ -65,7 +68,7 @@ class PlayerSkillEnv:
         its policies observe the turn rate); elsewhere ignored, so that a walk that never learned to
         turn is not asked to."""
         if self._vec.turning:
-            self._vec.set_turn_rate(float(rate))
+            self._vec.set_turn_rate(0.0 if self.skill == "stand" else float(rate))
 
     def set_skill(self, name):
         """A skill key: make ``name`` active now, at its own target speed."""

@@ -556,6 +556,18 @@ def is_multiskill(config):
     return "multiskill" in config
 
 
+def trained_commands(policy, skill):
+    """The commands ``policy`` was trained on for ``skill``, {env key: value} of target_velocity and
+    turn_rate: its single-skill run's [env] table, or its multi-skill run's ``multiskill.skill_env``
+    of the skill (the skill table's own where neither says)."""
+    config = (getattr(policy, "metadata", None) or {}).get("config") or {}
+    if is_multiskill(config):
+        table = (config["multiskill"].get("skill_env") or {}).get(skill) or {}
+    else:
+        table = config.get("env") or {}
+    return {key: table[key] for key in ("target_velocity", "turn_rate") if key in table}
+
+
 # ================================================================================================
 # The run: what training.train_run, the one training loop, needs of a multi-skill run
 # ================================================================================================
