@@ -41,6 +41,74 @@ def _train_summary(run_dir, trainer, progress):
     return lines
 
 
+def _train_sequence(config_name, run_id, results_dir, force):
+    import shutil
+
+    from edubiped.experiments.sequence import load_sequence, run_sequence
+    from edubiped.progress import Progress
+    from edubiped.rl.runs import EXIT_CODES, run_dir_path
+
+    with one_line_errors():
+        stages = load_sequence(config_name)
+        run_dir = run_dir_path(results_dir, run_id)
+        if force and run_dir.exists():
+            shutil.rmtree(run_dir)
+        trainer = run_sequence(stages, run_dir, echo=click.echo,
+                               progress_factory=lambda name: Progress(unit="steps", desc=f"{run_id}/{name}"))
+    if trainer is not None and trainer.interrupted:
+        raise SystemExit(EXIT_CODES[trainer.interrupted])
+    last = run_dir / stages[-1].name
+    click.echo(f"the policies of {last}, against the acceptance of the shipped ones:")
+    _evaluate_pretrained(10, 20.0, False, (f"walk={last}", f"stand={last}"), "latest", results_dir, None)
+
+
+def _evaluate_pretrained(seeds, seconds, as_json, candidates=(), checkpoint="latest", results_dir="results",
+                         switching_seconds=None, plots_dir=None):
+    from edubiped.pretrained import acceptance, available, load, load_candidate
+
+    with one_line_errors():
+        policies = {skill: load(skill) for skill in available()}
+        for text in candidates:
+            skill, _, source = text.partition("=")
+            policies[skill] = load_candidate(skill, source, checkpoint, results_dir)
+        trace = {} if plots_dir is not None else None
+        report = acceptance(seeds=seeds, seconds=seconds, policies=policies, switching_seconds=switching_seconds,
+                            drive_seconds=switching_seconds, trace=trace)
+        if trace:
+            from edubiped.rl.plots import plot_commands
+
+            for path in plot_commands(trace, plots_dir):
+                click.echo(f"wrote {path}", err=as_json)
+    if as_json:
+        click.echo(json.dumps(report))
+        return
+    which = "the shipped policies" + (f" (with {', '.join(candidates)})" if candidates else "")
+    click.echo(f"{which}, unassisted, deterministic, {seeds} seeds x {seconds:g} s")
+    for check, row in report.items():
+        if not row["shipped"]:
+            click.echo(f"{check}: no policy: FAIL")
+            continue
+        if "not_run" in row:
+            click.echo(f"{check}: not run: {row['not_run']}: FAIL")
+            continue
+        extra = f", {row['switches']} switches" if "switches" in row else ""
+        click.echo(f"{check}: {row['survived']}/{row['episodes']} without a fall in {row['seconds']:g} s{extra}, "
+                   f"forward speed {row['mean_forward_speed']:.2f} m/s, mean |velocity| "
+                   f"{row['mean_abs_velocity']:.2f} m/s, largest drift {row['max_drift']:.2f} m: "
+                   f"{'PASS' if row['passed'] else 'FAIL'}")
+        for name in ("mean_speed_second_half", "mean_yaw_rate", "pelvis_height_ratio"):
+            if name in row:
+                click.echo(f"  {name.replace('_', ' '):<28} {_format_value(row[name])}")
+        for name, ok in row["checks"].items():
+            click.echo(f"  {'pass' if ok else 'FAIL'}  {name}")
+        for name, figure in (row.get("gait") or {}).items():
+            if name != "mean_abs_torque":
+                click.echo(f"  {'gait: ' + name:<28} {_format_value(figure)}")
+            else:
+                click.echo(f"  {'gait: mean |torque| (N m)':<28} "
+                           + ", ".join(f"{joint} {value:.0f}" for joint, value in figure.items()))
+
+
 def register(main, bench):
     """Add this module's commands to the top-level group ``main`` and the ``bench`` group."""
 
@@ -66,7 +134,10 @@ def register(main, bench):
               results_dir, overrides):
         """Train a policy with PPO. CONFIG is walk, stand, paper or a path to a TOML file.
 
-        Writes results/RUN_ID/: config.toml, metrics.csv, checkpoints/ and plots/.
+        Writes results/RUN_ID/: config.toml, metrics.csv, checkpoints/ and plots/. A sequence
+        (biped: the shipped policies from their configs) trains its stages into results/RUN_ID/STAGE,
+        each from the ones before it, skips those done, resumes one under way, and checks the last
+        stage's policies against the acceptance (edubiped evaluate --pretrained).
         Use `--set run.env=toy` for the tiny point-mass env (seconds instead of hours).
 
         One trainer per run folder (results/RUN_ID/.lock). Ctrl-C or SIGTERM saves the last
@@ -79,6 +150,17 @@ def register(main, bench):
 
         if sum([resume, force, bool(initialize_from)]) > 1:
             raise click.UsageError("use only one of --resume, --force and --initialize-from")
+        from edubiped.experiments.sequence import is_sequence
+
+        if is_sequence(config_name):
+            given = [name for name, value in (("--set", overrides), ("--seed", seed), ("--num-agents", num_agents),
+                                              ("--max-steps", max_steps), ("--device", device),
+                                              ("--threads", threads), ("--initialize-from", initialize_from)) if value]
+            if given:
+                raise click.UsageError(f"{config_name} is a sequence of trainings: its stages set their own "
+                                       f"configurations; {', '.join(given)} cannot go with it")
+            _train_sequence(config_name, run_id, results_dir, force)
+            return
         with one_line_errors():
             if not resume:  # check the configuration before touching the run folder
                 config = resolve_training_config(config_name, overrides, seed, num_agents, max_steps, device,
@@ -194,52 +276,6 @@ def register(main, bench):
                         click.echo(f"  {'gait: ' + name:<24} {_format_value(figure)}")
             else:
                 click.echo(f"{key:<26} {_format_value(value)}")
-
-    def _evaluate_pretrained(seeds, seconds, as_json, candidates=(), checkpoint="latest", results_dir="results",
-                             switching_seconds=None, plots_dir=None):
-        from edubiped.pretrained import acceptance, available, load, load_candidate
-
-        with one_line_errors():
-            policies = {skill: load(skill) for skill in available()}
-            for text in candidates:
-                skill, _, source = text.partition("=")
-                policies[skill] = load_candidate(skill, source, checkpoint, results_dir)
-            trace = {} if plots_dir is not None else None
-            report = acceptance(seeds=seeds, seconds=seconds, policies=policies, switching_seconds=switching_seconds,
-                                drive_seconds=switching_seconds, trace=trace)
-            if trace:
-                from edubiped.rl.plots import plot_commands
-
-                for path in plot_commands(trace, plots_dir):
-                    click.echo(f"wrote {path}", err=as_json)
-        if as_json:
-            click.echo(json.dumps(report))
-            return
-        which = "the shipped policies" + (f" (with {', '.join(candidates)})" if candidates else "")
-        click.echo(f"{which}, unassisted, deterministic, {seeds} seeds x {seconds:g} s")
-        for check, row in report.items():
-            if not row["shipped"]:
-                click.echo(f"{check}: no policy: FAIL")
-                continue
-            if "not_run" in row:
-                click.echo(f"{check}: not run: {row['not_run']}: FAIL")
-                continue
-            extra = f", {row['switches']} switches" if "switches" in row else ""
-            click.echo(f"{check}: {row['survived']}/{row['episodes']} without a fall in {row['seconds']:g} s{extra}, "
-                       f"forward speed {row['mean_forward_speed']:.2f} m/s, mean |velocity| "
-                       f"{row['mean_abs_velocity']:.2f} m/s, largest drift {row['max_drift']:.2f} m: "
-                       f"{'PASS' if row['passed'] else 'FAIL'}")
-            for name in ("mean_speed_second_half", "mean_yaw_rate", "pelvis_height_ratio"):
-                if name in row:
-                    click.echo(f"  {name.replace('_', ' '):<28} {_format_value(row[name])}")
-            for name, ok in row["checks"].items():
-                click.echo(f"  {'pass' if ok else 'FAIL'}  {name}")
-            for name, figure in (row.get("gait") or {}).items():
-                if name != "mean_abs_torque":
-                    click.echo(f"  {'gait: ' + name:<28} {_format_value(figure)}")
-                else:
-                    click.echo(f"  {'gait: mean |torque| (N m)':<28} "
-                               + ", ".join(f"{joint} {value:.0f}" for joint, value in figure.items()))
 
     @main.command("export-policy")
     @click.argument("run")
