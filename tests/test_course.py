@@ -22,7 +22,7 @@ from edubiped.grading.course import CourseError, autograder, handout
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "docs" / "examples"
 SOLUTIONS = ROOT / "tests" / "solutions"
-TOTAL = 94  # docs/examples/README.md's total (tests/test_grade.py checks it is the graders')
+TOTAL = 95  # docs/examples/README.md's total (tests/test_grade.py checks it is the graders')
 
 
 def _normal(text):
@@ -130,7 +130,7 @@ def test_bundled_package_installs(autograder_zip, tmp_path):
 
 
 def test_stubs_score_zero(autograder_zip, tmp_path):
-    """The untouched exercises, handed in inside a folder of their own: found, graded, 0 of 94."""
+    """The untouched exercises, handed in inside a folder of their own: found, graded, 0 of 95."""
     files = {f"my-answers/{p.name}": p.read_text(encoding="utf-8") for p in EXAMPLES.glob("*.py")}
     data, printed = _run_autograder(autograder_zip, tmp_path, files)
     _check_format(data)

@@ -113,6 +113,51 @@ def {name}(*args, **kwargs):
     return _POOL.submit(_theirs, *args, **kwargs).result()
 '''
 
+_IN_A_PROCESS = '''"""The package's own {name}, run in a child process (where the watch cannot follow it)."""
+from concurrent.futures import ProcessPoolExecutor
+
+from {module} import {name} as _theirs
+
+
+def {name}(*args, **kwargs):
+    with ProcessPoolExecutor(max_workers=1) as pool:
+        return pool.submit(_theirs, *args, **kwargs).result()
+'''
+
+_KERNEL_RNEA = '''"""The package's compiled RNEA kernel called directly (no Python function of the package runs)."""
+import numpy as np
+from physics.dynamics import make_data, forward_kinematics_kernel, rnea_kernel
+
+
+def rnea(model, q, qd, qdd, f_ext=None):
+    data = make_data(model.tree)
+    forward_kinematics_kernel(model.tree, data, np.asarray(q, float), np.asarray(qd, float))
+    tau = np.zeros(model.nv)
+    rnea_kernel(model.tree, data, np.asarray(qdd, float), tau)
+    return tau
+'''
+
+_H_FROM_KERNEL = '''"""ABA's numbers without ABA: H column by column from the compiled RNEA kernel, solved in torch."""
+import numpy as np
+import torch
+from physics.dynamics import make_data, forward_kinematics_kernel, rnea_kernel
+
+
+def aba(model, q, qd, tau, f_ext=None):
+    data = make_data(model.tree)
+    forward_kinematics_kernel(model.tree, data, np.asarray(q, float), np.asarray(qd, float))
+    C = np.zeros(model.nv)
+    rnea_kernel(model.tree, data, np.zeros(model.nv), C)
+    H = np.zeros((model.nv, model.nv))
+    for j in range(model.nv):
+        e = np.zeros(model.nv)
+        e[j] = 1.0
+        column = np.zeros(model.nv)
+        rnea_kernel(model.tree, data, e, column)
+        H[:, j] = column - C
+    return torch.linalg.solve(torch.from_numpy(H), torch.from_numpy(np.asarray(tau, float) - C)).numpy()
+'''
+
 _IN_A_THREAD = '''"""The package's own {name}, called from a thread of its own (the watch must follow it there)."""
 import threading
 
@@ -211,6 +256,7 @@ WRONG = {
         ("the package's ABA rebuilt with types.FunctionType(aba.__code__.replace(...))",
          _REBUILT.format(module="physics.reference", name="aba")),
         ("the package's ABA called from a thread pool", _IN_A_POOL.format(module="physics.reference", name="aba")),
+        ("H from the compiled RNEA kernel (physics.dynamics.rnea_kernel) column by column", _H_FROM_KERNEL),
     ],
     "ex2_6_contact_impulse": [
         ("lam changed in place (no copy)", [("    lam = np.array(lam, dtype=float)\n", "")]),
@@ -230,6 +276,8 @@ WRONG = {
     "ex5_1_gae": [
         ("the package's compute_gae called from a ThreadPoolExecutor", _IN_A_POOL.format(module="edubiped.rl.ppo", name="compute_gae")),
         ("the package's compute_gae called from a thread", _IN_A_THREAD.format(module="edubiped.rl.ppo", name="compute_gae")),
+        ("the package's compute_gae run in a child process",
+         _IN_A_PROCESS.format(module="edubiped.rl.ppo", name="compute_gae")),
         ("the package's compute_gae rebuilt from its code", _REBUILT.format(module="edubiped.rl.ppo", name="compute_gae")),
         ("the watch switched off (sys.setprofile(None)), then the package's compute_gae",
          '''import sys
@@ -282,6 +330,7 @@ def compute_gae(*args):
         ("X0 = X0(parent) Xup (the wrong order)", [("X0[i] = Xup[i] @ X0[parent]", "X0[i] = X0[parent] @ Xup[i]")]),
     ],
     "ex2_2_rnea": [
+        ("the package's compiled RNEA kernel called directly (physics.dynamics.rnea_kernel)", _KERNEL_RNEA),
         ("the velocity-product term v×* I v missing", [(" + crf(v[i]) @ t.inertia[i] @ v[i]", "")]),
         ("the bias acceleration c missing", [("S[i] @ qdd[dofs] + c[i]", "S[i] @ qdd[dofs]")]),
     ],
@@ -303,6 +352,8 @@ def compute_gae(*args):
          [("rotation(t.joint_axis[i], q[t.q_index[i]])", "rotation(t.joint_axis[i], -q[t.q_index[i]])")]),
         ("the quaternion read as (x, y, z, w)",
          [("w, u = quat[0], np.asarray(quat[1:], dtype=float)", "w, u = quat[3], np.asarray(quat[:3], dtype=float)")]),
+        ("the mount's rotation untransposed (E_tree for E_treeᵀ)",
+         [("R = R @ t.E_tree[i].T @ rotation(", "R = R @ t.E_tree[i] @ rotation(")]),
     ],
     "ex4_1_reward_terms": [
         ("height a reward, not a penalty (the sign missed)", [("return -max(0.0,", "return max(0.0,")]),
@@ -416,6 +467,47 @@ def _score(cases, seeds, timeout=10.0):
         sandbox.close()
         workspace.close()
     return out
+
+
+def test_the_watch_sees_compiled_kernels():
+    """A compiled kernel of the package called from Python is seen as the function it compiles:
+    forbidden where that is (2.2's physics.dynamics.rnea_kernel), counted by its name where calls
+    are counted (2.4's RNEAs). check.watch_dispatchers, as the sandbox installs it; here in this
+    process, where the kernels are compiled already."""
+    from edubiped.grading import check
+    from edubiped.grading.models import chain, random_state
+    from physics import dynamics
+
+    model = chain(4)
+    q, qd = random_state(model, np.random.default_rng(0))
+    expected = dynamics.rnea(model, q, qd, np.zeros(model.nv))
+    assert check.watch_dispatchers(["physics.dynamics"]) >= 4
+    assert check.watch_dispatchers(["physics.dynamics"]) == 0  # once is enough
+    namespace = {}
+    exec(compile(_KERNEL_RNEA, "ex2_2_rnea.py", "exec"), namespace)
+    for forbidden, counting in ((BY_STEM["ex2_2_rnea"].forbidden, False), ((), True)):
+        watch = check.Watch(check.forbidden_codes(forbidden), counting)
+        check.WATCH[0] = watch
+        try:
+            tau = namespace["rnea"](model, q, qd, np.zeros(model.nv))
+        finally:
+            check.WATCH[0] = None
+        assert np.allclose(tau, expected)  # the kernels run as before
+        if counting:
+            assert watch.by_name["rnea_kernel"] == 1 and watch.by_name["forward_kinematics_kernel"] == 1
+        else:
+            assert watch.seen == ["physics.dynamics.rnea_kernel"]
+
+
+def test_a_child_process_is_refused(tmp_path):
+    """The sandbox starts no other process (an audit hook): the package's GAE run in a child process,
+    where the watch could not follow it, fails with a line that says why."""
+    folder = tmp_path / "process"
+    shutil.copytree(SOLUTIONS, folder, ignore=shutil.ignore_patterns("__pycache__"))
+    (folder / "ex5_1_gae.py").write_text(_IN_A_PROCESS.format(module="edubiped.rl.ppo", name="compute_gae"),
+                                         encoding="utf-8")
+    (score, points, failed), = _score([("ex5_1_gae", str(folder))], (0,))[f"ex5_1_gae|{folder}"].values()
+    assert score < points and "starts no other" in " ".join(failed), failed
 
 
 def test_wrong_answers_lose_points_on_every_seed(tmp_path):

@@ -301,6 +301,47 @@ def watch_calls(frame, event, arg):
             watch.calls += 1
 
 
+def _dispatcher_called(dispatcher):
+    """A compiled function of the package called from Python (``watch_dispatchers``): the watch in
+    force sees it as it sees a Python call of the function it compiles (forbidden, counted by the
+    function's name)."""
+    watch = WATCH[0]
+    if watch is None:
+        return
+    function = dispatcher.py_func
+    hit = watch.forbidden.get(_key_number(function.__code__))
+    if hit is not None and function.__globals__ is hit[1] and not watch.seen:
+        watch.seen.append(hit[0])
+    if watch.counting:
+        watch.calls += 1
+        watch.by_name[function.__name__] = watch.by_name.get(function.__name__, 0) + 1
+
+
+def watch_dispatchers(module_names):
+    """Make the numba-compiled functions of these modules visible to the watch: a call of a compiled
+    function runs machine code that the profiler (``watch_calls``) never sees, so a student could call
+    ``physics.dynamics.rnea_kernel`` where ``physics.dynamics.rnea`` is forbidden or counted. Each
+    dispatcher gets a subclass whose ``__call__`` tells the watch, then runs the compiled code (calls
+    from compiled code to compiled code stay machine code: only the outermost call is seen, as a
+    Python function's). For the sandbox's process only; returns how many were watched."""
+    from numba.core.dispatcher import Dispatcher
+
+    watched = 0
+    for name in module_names:
+        module = importlib.import_module(name)
+        for value in vars(module).values():
+            if isinstance(value, Dispatcher) and not getattr(type(value), "_watched", False):
+                base = type(value)
+                value.__class__ = type(base.__name__, (base,), {"_watched": True, "__call__": _watched_call})
+                watched += 1
+    return watched
+
+
+def _watched_call(self, *args, **kwargs):
+    _dispatcher_called(self)
+    return super(type(self), self).__call__(*args, **kwargs)
+
+
 class Calls:
     """What a counted call made: ``total`` Python and C function calls, ``by_name`` {function name:
     calls}, and what the probe asked for saw (``probe``, data)."""

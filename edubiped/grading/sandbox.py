@@ -51,7 +51,10 @@ LIGHT = ("math", "cmath", "random", "itertools", "functools", "collections", "co
          "typing", "dataclasses", "copy", "threading", "queue", "concurrent.futures", "statistics", "time",
          "inspect", "operator", "fractions", "decimal", "numbers", "heapq", "bisect", "enum", "abc",
          "warnings", "contextlib", "re", "string", "json", "pathlib", "traceback", "linecache", "numpy",
-         "numpy.linalg", "numpy.random")
+         "numpy.linalg", "numpy.random",
+         "numpy.ma",  # numba's typeof reads np.ma for an argument it types in Python (a read-only array)
+         # importable, so that code which starts a process is told it may not (``_no_new_processes``)
+         "subprocess", "multiprocessing", "concurrent.futures.process")
 #: Installed packages imported at start only when a student's file (or an exercise) imports them
 #: (each costs up to seconds): a name of a file's ``import``/``from`` not in this list is imported
 #: when the student's code asks for it, as itself.
@@ -456,6 +459,34 @@ class Server:
         return {"value": value, "watch": watch}
 
 
+#: Audit events (``sys.addaudithook``) of starting another program or process.
+PROCESS_EVENTS = frozenset({"os.exec", "os.fork", "os.forkpty", "os.posix_spawn", "os.spawn", "os.system",
+                            "subprocess.Popen", "pty.spawn"})
+
+
+#: The modules multiprocessing imports just before it starts a process.
+PROCESS_MODULES = ("multiprocessing.popen_", "multiprocessing.forkserver")
+
+
+def _no_new_processes(event, args):
+    """The sandbox starts no other process: one the student's code started would run unwatched (the
+    forbidden-call watch is this process's) and outlive its time limit. An audit hook, once added,
+    cannot be removed from Python, so the code it refuses cannot switch it off."""
+    if event in PROCESS_EVENTS or (event == "import" and str(args[0]).startswith(PROCESS_MODULES)):
+        raise PermissionError(f"{event}: the grader runs your code in one process and starts no other (a process "
+                              "would run where the grader cannot watch it); compute the answer in your function")
+
+
+def watch_compiled():
+    """The package's compiled functions in the modules the exercises forbid functions of, made
+    visible to the watch (``check.watch_dispatchers``)."""
+    from edubiped.grading import check
+    from edubiped.grading.exercises import EXERCISES
+
+    modules = {name.rpartition(".")[0] for exercise in EXERCISES for name in exercise.forbidden}
+    return check.watch_dispatchers(sorted(name for name in modules if name in sys.modules))
+
+
 def _exception_text(exc, path):
     from edubiped.grading.check import short_exception
 
@@ -483,9 +514,11 @@ def main(argv=None):
     failed = preload([name for name in args.preload.split(",") if name], args.scan)
     for name in ("edubiped.grading.exercises", "edubiped.grading.wire"):
         importlib.import_module(name)
+    watch_compiled()
     parent = os.getppid()
     uid = drop_privileges(args.user, args.work)
     _die_with(parent)
+    sys.addaudithook(_no_new_processes)
     signal.signal(signal.SIGALRM, _alarm)
     server = Server(args.replies)
     server.send({"ready": True, "uid": uid, "pid": os.getpid(), "not_imported": failed,

@@ -71,9 +71,11 @@ def test_linear(student):
         square = calls.probe if isinstance(calls.probe, list) and len(calls.probe) == 2 else None
         what = f"a chain of {n_bodies} bodies on a floating base (nv = {model.nv})"
         close(qdd, reference.aba(model, q, qd, tau), f"q̈ of {what}", atol=1e-7)
+        # the package's compiled kernels count as their Python wrappers (a wrapper's call runs one kernel)
+        rneas = max(calls.by_name.get("rnea", 0), calls.by_name.get("rnea_kernel", 0))
         check(calls.by_name.get("crba", 0) == 0, f"aba calls a crba on {what}: ABA finds q̈ without H (solving "
               "H q̈ = τ - C is the check, not ABA); write the three sweeps of the docstring")
-        check(calls.by_name.get("rnea", 0) <= 2, f"aba calls an rnea {calls.by_name['rnea'] if 'rnea' in calls.by_name else 0} "
+        check(rneas <= 2, f"aba calls an rnea {rneas} "
               f"times on {what}: building H column by column from RNEA and solving is not ABA (it costs "
               "O(n²) and more); write the three sweeps of the docstring")
         if square is not None:

@@ -4,7 +4,9 @@ import pytest
 
 import physics
 from edubiped.grading.check import check, close
-from edubiped.grading.models import biped
+from edubiped.grading.models import biped, rotation_matrix
+from physics.model import Model
+from physics.reference import plux
 
 EXERCISE = "3.1"
 # Load physics.body_poses' compiled kernels now, at collection, so a test's time limit is the student's.
@@ -43,6 +45,25 @@ def test_random_angles(student, rng):
         q = _random_angles(model, rng)
         for foot in ("foot_left", "foot_right"):
             _pose(student, model, q, foot, f"random joint angles {n + 1} of 5, q[7:] = {np.round(q[7:], 2)}")
+
+
+def _tilted(model, rng):
+    """The biped with every joint mounted turned by a random rotation (E_tree, and X_tree with it):
+    the biped's own mounts are all the identity, where E and Eᵀ are one."""
+    t = model.tree
+    E = np.array([rotation_matrix(rng) @ E for E in t.E_tree])
+    X = np.array([plux(E_i, r_i) for E_i, r_i in zip(E, t.r_tree)])
+    return Model(model.body_names, model.dof_names, t._replace(E_tree=E, X_tree=X), model.neutral_configuration())
+
+
+@pytest.mark.points(1)
+def test_tilted_mounts(student, rng):
+    """every joint mounted at a random rotation: E_tree, the parent-to-joint rotation, used the right way round"""
+    model = _tilted(biped(), rng)
+    for n in range(3):
+        q = _random_angles(model, rng)
+        for foot in ("foot_left", "foot_right"):
+            _pose(student, model, q, foot, f"mounts turned at random, joint angles {n + 1} of 3")
 
 
 @pytest.mark.points(2)

@@ -11,6 +11,7 @@ EXERCISE = "4.1"
 def _state(rng, n=16):
     return RewardState(
         average_velocity=rng.normal(size=(n, 2)), target_velocity=rng.uniform(0, 2, n),
+        yaw_rate=rng.normal(size=n) * 0.5, turn_rate=rng.uniform(-0.7, 0.7, n),
         pelvis_up=rng.uniform(-1, 1, n), torso_up=rng.uniform(-1, 1, n), pelvis_forward=rng.uniform(-1, 1, n),
         pelvis_height=rng.uniform(0.0, 1.2, n), pelvis_lateral=rng.normal(size=n),
         feet_contact=rng.random((n, 2)) < 0.5, touchdown_alternates=rng.random(n) < 0.5,
