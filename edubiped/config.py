@@ -140,6 +140,9 @@ ENV_KEYS = {
     "gait_period": (float, 0.0, _in(0.0, 10.0),
                     "seconds in [0, 10]: 0 = no gait clock; else the stride period of a clock the agent observes "
                     "(the observation's gait_clock) and the gait_contact reward term follows"),
+    "gait_cadence_exponent": (float, 0.0, _in(0.0, 2.0),
+                              "a float in [0, 2]: α of the gait clock's period P(v̂) = gait_period (1 m/s / v̂)^α at the "
+                              "commanded speed v̂ (edubiped.envs.rewards.clock_period); 0 = gait_period at every speed"),
     "velocity_window": (int, 10, _in(1, 10_000), "an int in [1, 10000] (physics steps)"),
     "reset_noise": (float, 0.02, _in(0.0, 0.5), "rad and rad/s in [0, 0.5]"),
     "push_force": (float, 0.0, _in(0.0, 5000.0), "newtons in [0, 5000] (0 = no random pushes)"),

@@ -12,7 +12,7 @@ from edubiped.rl.symmetry import observation_mirror
 
 def _contact(phase, left, right, period=1.0, swing=0.4):
     """gait_contact for one agent at ``phase`` of a stride of ``period`` s with the feet down as given."""
-    state = rewards.standing_state(1, clock_time=np.array([phase * period]), feet_contact=np.array([[left, right]]),
+    state = rewards.standing_state(1, clock_phase=np.array([phase]), feet_contact=np.array([[left, right]]),
                                    gait_period=period, swing_seconds=swing)
     return rewards.gait_contact(state, 0)
 
@@ -62,7 +62,7 @@ def test_a_switch_of_skill_restarts_the_clock_and_the_reward_follows_it():
         for k, decisions in ((0, 10 + step), (1, step)):
             angle = 2 * math.pi * decisions * env.control_dt
             assert obs[k, CLOCK_AT:] == pytest.approx([math.sin(angle), math.cos(angle)], abs=1e-6)
-    assert env._out.clock_time.tolist() == pytest.approx([13 * env.control_dt, 3 * env.control_dt])
+    assert env._out.clock_phase.tolist() == pytest.approx([13 * env.control_dt, 3 * env.control_dt])  # P = 1 s
     assert env._out.time.tolist() == pytest.approx([13 * env.control_dt] * 2)  # time alive goes on
 
 
@@ -120,3 +120,22 @@ def test_a_policy_without_a_clock_reads_the_observation_without_it():
     assert np.array_equal(fit_observation(obs, OBSERVATION_SIZE), obs[:, :OBSERVATION_SIZE])
     with pytest.raises(ValueError, match="the policy observes 120 values, this observation has 118: it lacks gait_clock"):
         fit_observation(obs[:, :OBSERVATION_SIZE], OBSERVATION_SIZE + 2)
+
+
+def test_the_cadence_follows_the_commanded_speed():
+    """With env.gait_cadence_exponent α the clock's period is P₀ (1 m/s / v̂)^α: the phase advances
+    a decision's share of that stride (at α = 0.5, 1.5 m/s: 1.22 strides a second), and restarts at a
+    switch of skill."""
+    assert rewards.clock_period(1.0, 0.5, 1.5) == pytest.approx(1.5 ** -0.5)
+    assert rewards.clock_period(1.0, 0.5, 0.0) == pytest.approx(0.25 ** -0.5)  # slowest followed: 0.25 m/s
+    assert rewards.clock_period(1.0, 0.0, 1.5) == 1.0
+    env = BipedVecEnv(2, "walk", config=dict(gait_period=1.0, gait_cadence_exponent=0.5), skills=("walk", "stand"))
+    env.reset(seed=0)
+    env.set_target_velocity([1.5, 0.5])
+    for _ in range(10):
+        env.step(np.zeros((2, 14)))
+    expected = [10 * env.control_dt / rewards.clock_period(1.0, 0.5, v) for v in (1.5, 0.5)]
+    assert env._out.clock_phase.tolist() == pytest.approx(expected)
+    env.set_skill([0], "stand")
+    env.step(np.zeros((2, 14)))
+    assert env._out.clock_phase[0] == pytest.approx(env.control_dt / rewards.clock_period(1.0, 0.5, 0.0))

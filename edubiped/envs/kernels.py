@@ -42,6 +42,7 @@ DecisionRules = namedtuple("DecisionRules", [
     "height_threshold", "episode_seconds",  # m, s: read by the reward terms
     "swing_seconds",  # s: the air time a step should last (the air_time and gait_contact terms)
     "gait_period",  # s: the gait clock's stride period (0 = no clock, and no gait_clock observed)
+    "cadence_exponent",  # α of rewards.clock_period: 0, the period is gait_period; > 0, it follows the speed
     "turn_at",  # where the observation holds the commanded turn rate (-1: it does not)
     "yaw_smoothing",  # Δt / τ: the share of a decision in the yaw rate's running average (TURN_AVERAGE_SECONDS)
     # the skills' reward compositions (rewards.skill_weight_tables): the union of their terms
@@ -66,7 +67,7 @@ DecisionOutput = namedtuple("DecisionOutput", [
     "touchdown_alternates",  # (N,) bool
     "touchdown_air_time",  # (N, 2) s: per foot, how long it was in the air if it touched down now, else 0
     "hip_pitch_velocity",  # (N, 2) rad/s
-    "clock_time",  # (N,) s on the gait clock (rewards.gait_phase): since the episode began or the skill switched
+    "clock_phase",  # (N,) the gait clock's phase in [0, 1), 0 when the episode began or the skill switched
     "path_lateral",  # (N,) m: the pelvis' drift off the commanded path, across the commanded heading
     "yaw_rate",  # (N,) rad/s: the pelvis' yaw rate, its running average over about TURN_AVERAGE_SECONDS
 ])
@@ -80,7 +81,7 @@ TURN_AVERAGE_SECONDS = 0.5
 @njit(cache=True)
 def restart_kernel(tree_fields, agents, start_noise, q, v, body_contact, rules_fields, drive_target,
                    external_force, history, steps, episode_return, last_touchdown, feet_before, foot_air_time,
-                   push_left, target, turn, command, yaw_average, obs, pose):
+                   push_left, target, turn, command, yaw_average, clock_phase, obs, pose):
     """Start the episodes of ``agents``, already reset in the scene to the ready stance at rest:
     add ``start_noise[k]`` (joint angles, rad, then rates, rad/s) to the actuated joints, PD targets
     at the middle of the action ranges, no push, the start position all through ``history``, the
@@ -106,7 +107,8 @@ def restart_kernel(tree_fields, agents, start_noise, q, v, body_contact, rules_f
         foot_air_time[k] = 0.0
         command[k, 0], command[k, 1], command[k, 2] = 0.0, q[k, 0], q[k, 1]
         yaw_average[k] = 0.0
-        observe_agent(tree, workspace, q[k], v[k], body_contact[k], rules, history[k], steps[k], 0, target[k],
+        clock_phase[k] = 0.0
+        observe_agent(tree, workspace, q[k], v[k], body_contact[k], rules, history[k], steps[k], clock_phase[k], target[k],
                       command[k], turn[k], obs[k], pose[k])
 
 
@@ -173,8 +175,8 @@ def _fell(pelvis_height, torso_up, non_foot_contact, rules, skill):
 
 @no_refcount_jit
 def _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace, blown_up_row, q, v, status,
-                   body_contact, history, steps, target, turn, command, yaw_average, last_touchdown, feet_before, foot_air_time, obs,
-                   pose, agent_skill, switch_step):
+                   body_contact, history, steps, target, turn, command, yaw_average, clock_phase, last_touchdown,
+                   feet_before, foot_air_time, obs, pose, agent_skill, switch_step):
     """After the physics of a decision, for agents first..last-1: count the decision, record the
     pelvis position in ``history``, advance the commanded path (``follow_command``), observe (``obs``,
     ``pose``), detect touchdowns, apply the
@@ -191,15 +193,21 @@ def _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace
         unstable[k] = status[k] != physics.OK
         steps[k] += 1
         time[k] = steps[k] * rules.control_dt
-        clock_steps = steps[k] - max(switch_step[k], 0)  # the gait clock restarts at a switch of skill
-        out.clock_time[k] = clock_steps * rules.control_dt
+        if rules.gait_period > 0.0:
+            if rules.cadence_exponent > 0.0:  # a decision's share of the stride at the commanded speed
+                period = rewards.clock_period(rules.gait_period, rules.cadence_exponent, target[k])
+                clock_phase[k] = (clock_phase[k] + rules.control_dt / period) % 1.0
+            else:  # the gait clock restarts at a switch of skill
+                clock_steps = steps[k] - max(switch_step[k], 0)
+                clock_phase[k] = rewards.gait_phase(clock_steps * rules.control_dt, rules.gait_period)
+        out.clock_phase[k] = clock_phase[k]
         for i in range(window):  # one decision older, the newest position last
             history[k, i, 0], history[k, i, 1] = history[k, i + 1, 0], history[k, i + 1, 1]
         history[k, window, 0], history[k, window, 1] = q[k, 0], q[k, 1]
         follow_command(command[k], turn[k], q[k, 0], q[k, 1], rules.control_dt)
         row = blown_up_row if unstable[k] else obs[k]  # a blown-up agent's observation goes to scratch
         average_velocity[k, 0], average_velocity[k, 1] = observe_agent(
-            tree, workspace, q[k], v[k], body_contact[k], rules, history[k], steps[k], clock_steps, target[k],
+            tree, workspace, q[k], v[k], body_contact[k], rules, history[k], steps[k], clock_phase[k], target[k],
             command[k], turn[k], row, pose[k])
         heading_cos, heading_sin = math.cos(command[k, 0]), math.sin(command[k, 0])
         out.path_lateral[k] = (-heading_sin * (pose[k, POSE.pelvis_position] - command[k, 1])
@@ -226,27 +234,28 @@ def _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace
 
 @njit(cache=True)
 def finish_agents_kernel(first, last, tree_fields, rules_fields, out_fields, q, v, status, body_contact,
-                         history, steps, target, turn, command, yaw_average, last_touchdown, feet_before, foot_air_time, obs, pose,
-                         agent_skill, switch_step):
+                         history, steps, target, turn, command, yaw_average, clock_phase, last_touchdown,
+                         feet_before, foot_air_time, obs, pose, agent_skill, switch_step):
     """``_finish_agents`` for agents first..last-1 with a fresh workspace: it allocates nothing
     itself, so it runs without Numba's reference counting (``physics.compile``)."""
     workspace = observation_workspace(Tree(*tree_fields), DecisionRules(*rules_fields).bodies.shape[0])
     _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace, np.empty(obs.shape[1], obs.dtype),
-                   q, v, status, body_contact, history, steps, target, turn, command, yaw_average, last_touchdown, feet_before,
-                   foot_air_time, obs, pose, agent_skill, switch_step)
+                   q, v, status, body_contact, history, steps, target, turn, command, yaw_average, clock_phase,
+                   last_touchdown, feet_before, foot_air_time, obs, pose, agent_skill, switch_step)
 
 
 @njit(cache=True, parallel=True)
 def finish_agents_parallel_kernel(n_chunks, tree_fields, rules_fields, out_fields, q, v, status, body_contact,
-                                  history, steps, target, turn, command, yaw_average, last_touchdown, feet_before, foot_air_time, obs,
-                                  pose, agent_skill, switch_step):
+                                  history, steps, target, turn, command, yaw_average, clock_phase, last_touchdown,
+                                  feet_before, foot_air_time, obs, pose, agent_skill, switch_step):
     """``finish_agents_kernel`` for all agents, in ``n_chunks`` chunks spread over numba's threads.
     Compiled only when first used with several agents and threads, as the physics' parallel stepper."""
     n = q.shape[0]
     for chunk in prange(n_chunks):
         finish_agents_kernel(chunk * n // n_chunks, (chunk + 1) * n // n_chunks, tree_fields, rules_fields,
                              out_fields, q, v, status, body_contact, history, steps, target, turn, command,
-                             yaw_average, last_touchdown, feet_before, foot_air_time, obs, pose, agent_skill, switch_step)
+                             yaw_average, clock_phase, last_touchdown, feet_before, foot_air_time, obs, pose, agent_skill,
+                             switch_step)
 
 
 @njit(cache=True)
@@ -261,7 +270,7 @@ def reward_kernel(rules_fields, out_fields, actions, target, turn, pose, episode
         pelvis_height=pose[:, POSE.pelvis_position + 2], pelvis_lateral=out.path_lateral,
         feet_contact=out.feet_contact, touchdown_alternates=out.touchdown_alternates,
         touchdown_air_time=out.touchdown_air_time, swing_seconds=rules.swing_seconds, gait_period=rules.gait_period,
-        hip_pitch_velocity=out.hip_pitch_velocity, actions=actions, time_alive=out.time, clock_time=out.clock_time,
+        hip_pitch_velocity=out.hip_pitch_velocity, actions=actions, time_alive=out.time, clock_phase=out.clock_phase,
         terminated=out.fell, height_threshold=rules.height_threshold, episode_seconds=rules.episode_seconds)
     reward, weighted = out.reward, out.weighted_terms
     rewards.skill_weighted_sum(rules.term_positions, rules.skill_term_rows, rules.skill_term_weights,

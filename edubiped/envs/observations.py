@@ -11,7 +11,6 @@ import numpy as np
 from numba import njit
 
 from edubiped.biped import BODY_NAMES, N_ACTUATED
-from edubiped.envs.rewards import gait_phase
 from physics.compile import no_refcount_jit
 from physics.dynamics import forward_kinematics_kernel, make_data
 from physics.spatial import velocity_at_point
@@ -259,11 +258,11 @@ def follow_command(command, turn, x, y, dt):
 
 
 @no_refcount_jit  # compiled once, not inlined: both restart_kernel and _finish_agents call it
-def observe_agent(tree, workspace, q, v, body_contact, rules, history, steps, clock_steps, target, command, turn,
+def observe_agent(tree, workspace, q, v, body_contact, rules, history, steps, clock_phase, target, command, turn,
                   out, pose):
     """Fill one agent's whole observation row and pose row; returns its average velocity v̄ along
     and across the commanded heading ψ̂ = command[0] (m/s). ``steps``: decisions in the episode;
-    ``clock_steps``: since the gait clock started; ``target``, ``turn``: the commanded speed (m/s)
+    ``clock_phase``: the gait clock's phase in [0, 1); ``target``, ``turn``: the commanded speed (m/s)
     and turn rate (rad/s); ``command``: (ψ̂, the commanded path's point x, y)."""
     _observe_body(tree, workspace, q, v, rules, command, out, pose)
     world_x, world_y = _average_velocity(history, steps, rules.window, rules.control_dt)
@@ -275,7 +274,7 @@ def observe_agent(tree, workspace, q, v, body_contact, rules, history, steps, cl
     for j in range(rules.bodies.shape[0]):
         out[AT.ground_contact + j] = body_contact[rules.bodies[j]]
     if rules.gait_period > 0.0:
-        angle = 2.0 * math.pi * gait_phase(clock_steps * rules.control_dt, rules.gait_period)
+        angle = 2.0 * math.pi * clock_phase
         out[CLOCK_AT] = math.sin(angle)
         out[CLOCK_AT + 1] = math.cos(angle)
     if rules.turn_at >= 0:

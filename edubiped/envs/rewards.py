@@ -45,7 +45,7 @@ class RewardState(NamedTuple):
     hip_pitch_velocity: np.ndarray  # (N, 2) rad/s: left, right hip pitch rates
     actions: np.ndarray  # (N, nu) in [-1, 1]
     time_alive: np.ndarray  # (N,) s since the episode began
-    clock_time: np.ndarray  # (N,) s on the gait clock: since the episode began or the skill last switched
+    clock_phase: np.ndarray  # (N,) the gait clock's phase φ in [0, 1) (gait_phase; 0 at the start or a switch)
     terminated: np.ndarray  # (N,) bool: ended early this step (fell)
     height_threshold: float  # m: the pelvis height under which the height penalty starts
     episode_seconds: float  # s: the time limit, to scale the time-alive bonus
@@ -66,7 +66,7 @@ def standing_state(n, **fields):
         pelvis_forward=np.ones(n), pelvis_height=np.full(n, 0.95), pelvis_lateral=np.zeros(n),
         feet_contact=np.ones((n, 2), bool), touchdown_alternates=np.zeros(n, bool),
         touchdown_air_time=np.zeros((n, 2)), hip_pitch_velocity=np.zeros((n, 2)), actions=np.zeros((n, 14)),
-        time_alive=np.zeros(n), clock_time=np.zeros(n), terminated=np.zeros(n, bool), height_threshold=0.8,
+        time_alive=np.zeros(n), clock_phase=np.zeros(n), terminated=np.zeros(n, bool), height_threshold=0.8,
         episode_seconds=30.0, swing_seconds=0.4, gait_period=0.0)
     unknown = set(fields) - set(state)
     if unknown:
@@ -170,6 +170,20 @@ def gait_phase(clock_time, gait_period):
     return (clock_time / gait_period) % 1.0
 
 
+#: m/s: the speed at which the clock's period is env.gait_period when the cadence follows the
+#: commanded speed (env.gait_cadence_exponent > 0), and the slowest it follows.
+CADENCE_REFERENCE_SPEED = 1.0
+CADENCE_SLOWEST = 0.25
+
+
+@njit(cache=True, inline="always")
+def clock_period(gait_period, cadence_exponent, speed):
+    """P(v̂) = P₀ (v₀ / max(|v̂|, v_min))^α (s): the stride period at the commanded speed v̂ (m/s), P₀ =
+    gait_period at v₀ = CADENCE_REFERENCE_SPEED. People lengthen and quicken their stride together,
+    cadence growing about as the square root of speed (α = 0.5); α = 0 keeps P₀ at every speed."""
+    return gait_period * (CADENCE_REFERENCE_SPEED / max(abs(speed), CADENCE_SLOWEST)) ** cadence_exponent
+
+
 @reward_term
 def gait_contact(s, k):
     """Σ_feet ±½: +½ for a foot whose contact is the clock's (the left swings for φ < t_s / P, the right
@@ -178,7 +192,7 @@ def gait_contact(s, k):
     Reward Composition") in its simplest, binary form: it sets the cadence to 1 / P strides a second."""
     if s.gait_period <= 0.0:
         return 0.0
-    phase = gait_phase(s.clock_time[k], s.gait_period)
+    phase = s.clock_phase[k]
     swing_share = s.swing_seconds / s.gait_period
     total = 0.0
     for side in range(2):

@@ -51,6 +51,7 @@ AgentState = namedtuple("AgentState", (
     "command",         # (N, 3) the commanded heading ψ̂ (rad) and a point x, y (m) of the commanded path
     "next_command",    # (N,) s until a new command is drawn (env.command_interval > 0)
     "yaw_average",     # (N,) rad/s the pelvis' yaw rate, averaged (kernels.TURN_AVERAGE_SECONDS)
+    "clock_phase",     # (N,) the gait clock's phase in [0, 1)
     "last_touchdown",  # (N,) the decision of the last touchdown (-1: none yet)
     "feet_before",     # (N, 2) left and right foot on the ground at the last decision
     "foot_air_time",   # (N, 2) s each foot has been off the ground
@@ -69,7 +70,7 @@ def agent_state(n, window, observation_size, skills, start_skill):
     return AgentState(
         agent_skill=np.full(n, start_skill, np.int64), history=np.zeros((n, window + 1, 2)),
         steps=np.zeros(n, np.int64), switch_step=np.full(n, NO_SWITCH), episode_return=np.zeros(n),
-        target=np.zeros(n), turn=np.zeros(n), command=np.zeros((n, 3)), next_command=np.zeros(n), yaw_average=np.zeros(n),
+        target=np.zeros(n), turn=np.zeros(n), command=np.zeros((n, 3)), next_command=np.zeros(n), yaw_average=np.zeros(n), clock_phase=np.zeros(n),
         last_touchdown=np.full(n, -1), feet_before=np.zeros((n, 2), bool),
         foot_air_time=np.zeros((n, 2)), push_left=np.zeros(n), next_push=np.zeros(n),
         obs=np.zeros((n, observation_size), np.float32), pose=np.zeros((n, POSE_SIZE)), start_x=np.zeros(n),
@@ -215,7 +216,7 @@ class BipedVecEnv:
             min_torso_up=np.array([math.cos(math.radians(each["termination_angle"])) for each in per_skill]),
             terminate_on_contact=config["terminate_on_contact"], episode_steps=config["episode_steps"],
             height_threshold=float(config["height_threshold"]), swing_seconds=float(config["swing_seconds"]),
-            gait_period=float(config["gait_period"]),
+            gait_period=float(config["gait_period"]), cadence_exponent=float(config["gait_cadence_exponent"]),
             turn_at=optional_starts(config["gait_period"] > 0.0, turning).get("turn_rate", -1),
             yaw_smoothing=min(1.0, control_dt / TURN_AVERAGE_SECONDS),
             episode_seconds=config["episode_steps"] * control_dt,
@@ -228,7 +229,7 @@ class BipedVecEnv:
             unstable=np.zeros(n, bool), truncated=np.zeros(n, bool), done=np.zeros(n, bool),
             time=np.zeros(n), average_velocity=np.zeros((n, 2)), feet_contact=np.zeros((n, 2), bool),
             touchdown_alternates=np.zeros(n, bool), touchdown_air_time=np.zeros((n, 2)), hip_pitch_velocity=np.zeros((n, 2)),
-            clock_time=np.zeros(n), path_lateral=np.zeros(n), yaw_rate=np.zeros(n))
+            clock_phase=np.zeros(n), path_lateral=np.zeros(n), yaw_rate=np.zeros(n))
         self._rules_fields, self._out_fields = tuple(self._rules), tuple(self._out)
 
     # -- state ----------------------------------------------------------------------------------
@@ -279,7 +280,8 @@ class BipedVecEnv:
                        scene.body_contact, self._rules_fields, scene.drive_target, scene.external_force,
                        self.state.history, self.state.steps, self.state.episode_return, self.state.last_touchdown, self.state.feet_before,
                        self.state.foot_air_time, self.state.push_left, self.state.target, self.state.turn,
-                       self.state.command, self.state.yaw_average, self.state.obs, self.state.pose)
+                       self.state.command, self.state.yaw_average, self.state.clock_phase, self.state.obs,
+                       self.state.pose)
         self.state.start_x[agents] = self.state.last_x[agents] = scene.q[agents, 0]
         self.state.skill_shares[agents] = 0.0
         self.state.switch_step[agents] = NO_SWITCH
@@ -325,7 +327,7 @@ class BipedVecEnv:
         self.total_steps += self.num_envs
         agents_args = (self._tree_fields, self._rules_fields, self._out_fields, scene.q, scene.v, scene.status,
                        scene.body_contact, self.state.history, self.state.steps, self.state.target, self.state.turn,
-                       self.state.command, self.state.yaw_average, self.state.last_touchdown,
+                       self.state.command, self.state.yaw_average, self.state.clock_phase, self.state.last_touchdown,
                        self.state.feet_before, self.state.foot_air_time, self.state.obs, self.state.pose, self.state.agent_skill,
                        self.state.switch_step)
         threads = numba.get_num_threads()
@@ -474,6 +476,7 @@ class BipedVecEnv:
         switching = np.zeros(self.num_envs, bool)
         switching[agents] = self.state.agent_skill[agents] != self.skills.index(skill)
         self.state.switch_step[switching] = self.state.steps[switching]  # a transition starts (its extra help)
+        self.state.clock_phase[switching] = 0.0  # and the gait clock starts its stride again
         self.state.agent_skill[agents] = self.skills.index(skill)
         if target_velocity is None:
             target = self._skill_configs[skill]["target_velocity"]

@@ -48,10 +48,10 @@ def test_random_angles(student, rng):
 
 
 def _tilted(model, rng):
-    """The biped with every joint mounted turned by a random rotation (E_tree, and X_tree with it):
-    the biped's own mounts are all the identity, where E and Eᵀ are one."""
+    """The biped with every joint but the pelvis' free one mounted turned by a random rotation (E_tree,
+    and X_tree with it): the biped's own mounts are all the identity, where E and Eᵀ are one."""
     t = model.tree
-    E = np.array([rotation_matrix(rng) @ E for E in t.E_tree])
+    E = np.array([E if t.parent[i] < 0 else rotation_matrix(rng) @ E for i, E in enumerate(t.E_tree)])
     X = np.array([plux(E_i, r_i) for E_i, r_i in zip(E, t.r_tree)])
     return Model(model.body_names, model.dof_names, t._replace(E_tree=E, X_tree=X), model.neutral_configuration())
 

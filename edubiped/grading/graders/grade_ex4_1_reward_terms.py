@@ -16,7 +16,7 @@ def _state(rng, n=16):
         pelvis_height=rng.uniform(0.0, 1.2, n), pelvis_lateral=rng.normal(size=n),
         feet_contact=rng.random((n, 2)) < 0.5, touchdown_alternates=rng.random(n) < 0.5,
         hip_pitch_velocity=rng.normal(size=(n, 2)) * 4, actions=rng.uniform(-1, 1, (n, 14)),
-        time_alive=rng.uniform(0, 10, n), clock_time=rng.uniform(0, 10, n), terminated=rng.random(n) < 0.2,
+        time_alive=rng.uniform(0, 10, n), clock_phase=rng.uniform(0, 1, n), terminated=rng.random(n) < 0.2,
         height_threshold=float(rng.uniform(0.6, 0.9)), episode_seconds=10.0,
         touchdown_air_time=rng.uniform(0, 1, (n, 2)) * (rng.random((n, 2)) < 0.3), swing_seconds=0.4,
         gait_period=float(rng.choice([0.0, 1.0])))
