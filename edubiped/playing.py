@@ -27,6 +27,9 @@ from edubiped.rl import checkpoints
 from edubiped.rl.checkpoints import CheckpointError, find_checkpoint
 
 MULTISKILL_SHIPPED = ("stand", "walk")  # the shipped multi-skill biped: both policies, in the skill keys' order
+#: What a training env does that a game leaves to the player: random pushes (the player's is `p`) and
+#: new commands drawn every few seconds (the player's are the arrow keys).
+PLAYER_ENV = {"push_force": 0.0, "command_interval": 0.0}
 #: Decisions in a live game's episode (the most env.episode_steps allows, hours): a player plays on
 #: until a fall or ``r``, where the training's time limit (1,000 decisions, 30 s) would end the game.
 LIVE_EPISODE_STEPS = 1_000_000
@@ -55,6 +58,7 @@ def env_factory(skill, policy_metadata, assist=False, episode_steps=None):
     env_table = dict(config.get("env", {}))
     env_table.pop("skill", None)
     env_table.pop("num_agents", None)  # play drives one agent
+    env_table.update(PLAYER_ENV)
     if episode_steps is not None:
         env_table["episode_steps"] = episode_steps
     curriculum = Curriculum(dict(config.get("curriculum", {}), enabled=True)) if assist else None
@@ -104,6 +108,7 @@ def multiskill_env_factory(policies, start_skill, assist=False, seconds=None, ep
     configs = [policy.metadata.get("config") or {} for policy in policies.values()]
     config = max(configs, key=lambda each: float((each.get("env") or {}).get("gait_period", 0.0)))
     if multiskill.is_multiskill(config):
+        config = dict(config, env=dict(config["env"], **PLAYER_ENV))
         table = config["multiskill"]
         episode_steps = episode_steps_for(config["env"], seconds) if seconds else episode_steps
 
@@ -118,6 +123,7 @@ def multiskill_env_factory(policies, start_skill, assist=False, seconds=None, ep
 
     shared = ("skill", "num_agents") + PER_SKILL_ENV_KEYS  # each skill keeps its own reward and target
     env_table = {key: value for key, value in config.get("env", {}).items() if key not in shared}
+    env_table.update(PLAYER_ENV)
     # ... and the commands its policy was trained on: a walk that turns, on a range of speeds
     skill_config = {name: multiskill.trained_commands(policy, name) for name, policy in policies.items()}
     if seconds or episode_steps:

@@ -26,7 +26,7 @@ import numpy as np
 from edubiped.rl.checkpoints import load_policy, shipped_policy_path
 from edubiped.rl.evaluation import STAND_BELOW, run_episodes, unassisted_env
 from edubiped.config import ConfigError
-from edubiped.envs.observations import OBSERVATION_SLICES
+from edubiped.envs.observations import OBSERVATION_SLICES, parts_of_size
 from edubiped.render.player import CommandSchedule
 from edubiped.rl.checkpoints import CheckpointError, find_checkpoint
 from edubiped.rl.multiskill import load_checkpoint as load_multiskill, load_skill_policies, trained_commands
@@ -52,8 +52,13 @@ class ShippedPolicy:
     @property
     def env_config(self):
         """The env keys this policy needs beyond the defaults: {"gait_period": P} (its gait clock, s;
-        0 = none, the observation without the clock)."""
-        return {"gait_period": gait_period(self)}
+        0 = none, the observation without the clock), and for a policy that observes a commanded
+        turn rate {"turn_rate": 0.0} (straight on; set another, or turn with
+        ``BipedVecEnv.set_turn_rate``)."""
+        config = {"gait_period": gait_period(self)}
+        if observes_turn(self):
+            config["turn_rate"] = 0.0
+        return config
 
     def __call__(self, obs):
         return self._policy.act(obs, deterministic=True)
@@ -164,6 +169,16 @@ def turns(policy):
     return trained_commands(policy, "walk").get("turn_rate") is not None
 
 
+def observes_turn(policy):
+    """Whether ``policy``'s observation has the commanded turn rate (``observations.TURN_PART``): a
+    stand trained beside a walk that turns has it too (a bare callable: no)."""
+    obs_dim = (getattr(policy, "metadata", None) or {}).get("obs_dim")
+    try:
+        return obs_dim is not None and parts_of_size(int(obs_dim))[1]
+    except ValueError:
+        return False
+
+
 def _episodes(skill, policy, seeds, seconds, first_seed=0, gait=False, push=None, switch_every=None,
               clock_period=0.0, config=None, skills=None, commands=None, on_step=None):
     """``seeds`` deterministic episodes of at most ``seconds``, unassisted, by
@@ -247,7 +262,8 @@ def acceptance(seeds=10, seconds=20.0, first_seed=0, policies=None, switching_se
     walk = policies.get("walk")
     clock = gait_period(walk) if walk is not None else 0.0
     turning = walk is not None and turns(walk)
-    command_keys = {"turn_rate": 0.0} if turning else {}  # a walk that turns observes its (zero) turn rate
+    # an env for policies that observe a turn rate has one (0 unless a check turns)
+    command_keys = {"turn_rate": 0.0} if any(observes_turn(p) for p in policies.values()) else {}
     if walk is not None:
         episodes, gait = _episodes("walk", walk, seeds, seconds, first_seed, gait=True, clock_period=clock,
                                    config=command_keys)
@@ -301,7 +317,7 @@ def acceptance(seeds=10, seconds=20.0, first_seed=0, policies=None, switching_se
     if "stand" in policies:
         for name, push in (("stand", None), ("stand_pushed", PUSH)):
             episodes, gait = _episodes("stand", policies["stand"], seeds, seconds, first_seed, push=push, gait=True,
-                                       clock_period=gait_period(policies["stand"]))
+                                       clock_period=gait_period(policies["stand"]), config=command_keys)
             row = _summary(episodes, seeds, seconds)
             row["pelvis_height_ratio"] = gait["pelvis_height_ratio"]
             if push is None:

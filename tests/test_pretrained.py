@@ -22,7 +22,7 @@ def test_the_shipped_walk_policy_is_a_deterministic_numpy_callable():
     batch = walk(np.stack([obs, obs]))
     assert batch.shape == (2,) + env.action_space.shape and np.allclose(batch[0], action)
     env.step(action)
-    assert walk.env_config == {"gait_period": 1.0}  # the shipped walk follows a clock of one stride a second
+    assert walk.env_config == {"gait_period": 1.0, "turn_rate": 0.0}  # a clock of a stride a second, and it turns
     wrong, _ = gymnasium.make("EduBiped-Walk-v0").reset(seed=0)  # no clock
     with pytest.raises(ValueError, match="make its env with the env.gait_period it was trained with"):
         walk(wrong)

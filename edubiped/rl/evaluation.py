@@ -101,8 +101,10 @@ class _Episodes:
 def _command(env, speed, turn, agents):
     """The commanded speed (m/s) and turn rate (rad/s) for ``agents`` (a mask) now: in an env with
     stand and walk, stand where the speed is under STAND_BELOW (turning 0), else walk; a switch of
-    skill only where it changes (``BipedVecEnv.set_skill``, which restarts the gait clock)."""
+    skill only where it changes (``BipedVecEnv.set_skill``, which restarts the gait clock). Returns
+    the (N,) mask of the agents switched."""
     skills = getattr(env, "skills", ())
+    change = np.zeros(len(agents), bool)
     if "stand" in skills and "walk" in skills:
         wanted = "stand" if abs(speed) < STAND_BELOW else "walk"
         change = agents & (env.active_skills() != wanted)
@@ -110,8 +112,9 @@ def _command(env, speed, turn, agents):
             env.set_skill(np.flatnonzero(change), wanted, target_velocity=speed)
         turn = 0.0 if wanted == "stand" else turn
     env.set_target_velocity(speed, agents)
-    if env.turning:
+    if getattr(env, "turning", False):
         env.set_turn_rate(turn, agents)
+    return change
 
 
 def run_episodes(env, policy, seed=0, gait=False, push=None, switch_every=None, walk_speed=1.0, rng_seed=None,
@@ -154,7 +157,7 @@ def run_episodes(env, policy, seed=0, gait=False, push=None, switch_every=None, 
                 state.switches[k] += 1
             obs = env.observation()
         if commands is not None:
-            _command(env, *commands(now), running)
+            state.switches += _command(env, *commands(now), running)
             obs = env.observation()
         obs, _, terminated, truncated, info = env.step(policy(obs))
         totals["decisions"] += int(running.sum())
