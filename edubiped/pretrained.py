@@ -27,7 +27,7 @@ from edubiped.rl.checkpoints import load_policy, shipped_policy_path
 from edubiped.rl.evaluation import STAND_BELOW, run_episodes, unassisted_env
 from edubiped.config import ConfigError
 from edubiped.envs.observations import OBSERVATION_SLICES, parts_of_size
-from edubiped.render.player import CommandSchedule
+from edubiped.render.player import DRIVE_SCHEDULE, CommandSchedule
 from edubiped.rl.checkpoints import CheckpointError, find_checkpoint
 from edubiped.rl.multiskill import load_checkpoint as load_multiskill, load_skill_policies, trained_commands
 
@@ -157,9 +157,9 @@ GAIT = {"pelvis_height_ratio": 0.9, "flight_fraction": 0.05, "strides_per_second
 TRACKING = {"speeds": (0.5, 1.0, 1.5), "speed_tolerance": 0.1, "turns": (0.5, -0.5), "turn_speed": 1.0,
             "turn_seconds": 12.0, "turn_settle": 2.0, "turn_tolerance": 0.1}
 STAND = {"pelvis_height_ratio": 0.95, "mean_abs_velocity": 0.05}  # upright and still
-#: The scripted drive, TIME:SPEED[:TURN] (s, m/s, rad/s; 0 m/s = stand, as ``edubiped play --commands``):
-#: walk, turn left, speed up, slow down turning right, stand, walk, ... for DRIVE_SECONDS.
-DRIVE = "0:1.0,5:1.0:0.5,10:1.5,15:0.6:-0.5,20:0,24:1.0,29:1.2:-0.4,34:0,38:0.8:0.3,44:1.4,50:0.5,55:1.0"
+#: The scripted drive (``edubiped play``'s recording of a walk that turns: walk, turn left, speed up,
+#: slow down turning right, stand, walk, ...) for DRIVE_SECONDS.
+DRIVE = DRIVE_SCHEDULE
 DRIVE_SECONDS = 60.0
 
 

@@ -55,7 +55,7 @@ def test_a_command_schedule_holds_each_command_from_its_time():
     assert schedule.next_change_text(6.0) == "next: 1.2 m/s, turn -0.5 rad/s at 9 s"
     assert schedule.next_change_text(9.5) == ""
     assert str(CommandSchedule.parse(DEFAULT_SPEED_SCHEDULE)) == "0:1,5:0,9:1"
-    assert str(CommandSchedule.parse(DRIVE_SCHEDULE)) == "0:1,4:1:0.5,8:1.4,12:0.6:-0.5,16:0,19:1"
+    assert str(CommandSchedule.parse(DRIVE_SCHEDULE)).startswith("0:1,5:1:0.5,10:1.5,15:0.6:-0.5,20:0,24:1,")
 
 
 @pytest.mark.parametrize("text, culprit", [

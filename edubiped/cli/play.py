@@ -16,7 +16,8 @@ A multi-skill RUN (edubiped train multiskill) plays each skill's policy, switche
 axis picks the skill (near 0 stand, above it walk), and the skill keys pick one; a walk that turns
 (env.turn_rate, joystick.toml) turns with Left/Right. Headless, the multi-skill biped follows
 --commands, by default {schedule} (walk, stand, walk again; {seconds:g} s), or where the walk turns
-{drive} (walk, turn left, speed up, slow down turning right, stand, walk again; {drive_seconds:g} s).
+{drive} (walk, turn left, speed up, slow down turning right, stand, walk again, ...; the first
+{drive_seconds:g} s).
 
 \b
 Keys in the live viewer:

@@ -26,9 +26,10 @@ SKILL_KEY_SPEED = {"stand": 0.0, "walk": 1.0}
 DEFAULT_SPEED_SCHEDULE = "0:1.0,5:0,9:1.0"
 DEFAULT_SCHEDULE_SECONDS = 14.0
 #: ... and for a walk that turns, a drive around a course: walk, turn left, speed up, slow down
-#: turning right, stand, walk again (DRIVE_SCHEDULE_SECONDS).
-DRIVE_SCHEDULE = "0:1.0:0,4:1.0:0.5,8:1.4:0,12:0.6:-0.5,16:0:0,19:1.0:0"
-DRIVE_SCHEDULE_SECONDS = 24.0
+#: turning right, stand, walk again, ... (TIME:SPEED[:TURN], s, m/s, rad/s): 60 s in the acceptance
+#: (edubiped.pretrained, "drive"), its first DRIVE_SCHEDULE_SECONDS in a recording.
+DRIVE_SCHEDULE = "0:1.0,5:1.0:0.5,10:1.5,15:0.6:-0.5,20:0,24:1.0,29:1.2:-0.4,34:0,38:0.8:0.3,44:1.4,50:0.5,55:1.0"
+DRIVE_SCHEDULE_SECONDS = 30.0
 PUSH_NEWTONS = 300.0  # horizontal push on the pelvis from the `p` key
 PUSH_SECONDS = 0.1
 DEFAULT_SKILLS = ("stand", "walk")
