@@ -1,6 +1,7 @@
 """The player's commands as part of the task: a commanded speed and turn rate (env.target_velocity,
 env.turn_rate, env.command_interval), the observation and reward in the commanded heading's axes."""
 import math
+import re
 
 import numpy as np
 import pytest
@@ -130,3 +131,51 @@ def test_the_mirror_image_turns_the_other_way():
     plain_perm, plain_sign = observation_mirror(gait_clock=True)
     assert np.array_equal(perm[:-1], plain_perm) and np.array_equal(sign[:-1], plain_sign)
     assert perm[-1] == len(perm) - 1 and sign[-1] == -1.0
+
+
+def test_each_skill_its_own_commands_and_reward_in_a_multiskill_env():
+    """multiskill.skill_env: the walk under commands and turning, the stand not asked to turn and
+    rewarded as upright_stand; a switch gives the agent its new skill's own turn rate; a key a skill
+    may not set, or a skill the run lacks, is one line."""
+    from edubiped.config import ConfigError, load_config
+    from edubiped.rl import multiskill
+
+    tiny = ["env.num_agents=4", "ppo.buffer_size=128", "ppo.batch_size=64", "ppo.num_layers=1",
+            "ppo.hidden_units=16", "run.threads=1", "multiskill.policy_ppo={}"]
+    config = load_config("joystick_stand", tiny)
+    env = multiskill.make_multiskill_env(config, seed=0)
+    assert env.turning and env.observation_size == OBSERVATION_SIZE + 3
+    assert env.skill_configs["walk"]["reward"] == rewards.JOYSTICK
+    assert env.skill_configs["stand"]["reward"] == rewards.UPRIGHT_STAND
+    assert env.skill_configs["stand"]["turn_rate"] is None and env.skill_configs["walk"]["turn_rate"] == [-0.7, 0.7]
+    env.reset(seed=0)
+    env.set_skill(None, "walk")
+    env.set_turn_rate(0.6)
+    env.set_skill([1], "stand")
+    assert env.state.turn.tolist() == [0.6, 0.0, 0.6, 0.6]
+    for bad, message in (("{stand={push_force=1.0}}", "push_force is one for every skill"),
+                         ("{jump={reward=\"walk\"}}", "names 'jump', which is not a skill of this run")):
+        with pytest.raises(ConfigError, match=re.escape(message)):
+            multiskill.check_multiskill(load_config("joystick_stand", tiny + [f"multiskill.skill_env={bad}"]))
+
+
+def test_scripted_commands_drive_the_skills_and_count_the_switches():
+    """run_episodes' commands: under STAND_BELOW the agents stand (turn 0), above it they walk at the
+    commanded speed and turn rate; every change of skill is counted."""
+    from edubiped.rl.evaluation import STAND_BELOW, run_episodes
+
+    env = BipedVecEnv(2, "walk", skills=("walk", "stand"), config=dict(CLOCK, turn_rate=0.0))
+    seen = []
+
+    def commands(time):
+        return (0.0, 0.5) if 0.3 <= time < 0.6 else (1.2, 0.4)
+
+    records, _, _ = run_episodes(env, lambda obs: np.zeros((len(obs), 14)), commands=commands, decisions=30,
+                                 on_step=lambda info, done: seen.append((env.active_skills().tolist(),
+                                                                         info["target_velocity"].tolist(),
+                                                                         info["turn_rate"].tolist())))
+    skills, speeds, turns = zip(*seen)
+    assert skills[0] == ["walk", "walk"] and speeds[0] == [1.2, 1.2] and turns[0] == [0.4, 0.4]
+    assert skills[15] == ["stand", "stand"] and speeds[15] == [0.0, 0.0] and turns[15] == [0.0, 0.0]
+    assert skills[-1] == ["walk", "walk"] and STAND_BELOW > 0.0
+    assert records["switches"].tolist() == [2, 2] or records["fell"].any()
