@@ -51,14 +51,8 @@ class ShippedPolicy:
 
     @property
     def env_config(self):
-        """The env keys this policy needs beyond the defaults: {"gait_period": P} (its gait clock, s;
-        0 = none, the observation without the clock), and for a policy that observes a commanded
-        turn rate {"turn_rate": 0.0} (straight on; set another, or turn with
-        ``BipedVecEnv.set_turn_rate``)."""
-        config = {"gait_period": gait_period(self)}
-        if observes_turn(self):
-            config["turn_rate"] = 0.0
-        return config
+        """The env keys this policy needs beyond the defaults (``env_config``)."""
+        return env_config(self)
 
     def __call__(self, obs):
         return self._policy.act(obs, deterministic=True)
@@ -167,6 +161,16 @@ def turns(policy):
     """Whether ``policy`` was trained to turn: its env had a commanded turn rate (``env.turn_rate``),
     so its observation carries one (a bare callable: no)."""
     return trained_commands(policy, "walk").get("turn_rate") is not None
+
+
+def env_config(policy):
+    """The env keys ``policy`` needs beyond the defaults: {"gait_period": P} (its gait clock, s; 0 =
+    none, the observation without the clock), and for a policy that observes a commanded turn rate
+    {"turn_rate": 0.0} (straight on; set another, or turn with ``BipedVecEnv.set_turn_rate``)."""
+    config = {"gait_period": gait_period(policy)}
+    if observes_turn(policy):
+        config["turn_rate"] = 0.0
+    return config
 
 
 def observes_turn(policy):

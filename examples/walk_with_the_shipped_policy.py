@@ -16,7 +16,7 @@ import argparse
 import gymnasium
 
 import edubiped  # noqa: F401  (registers EduBiped-Walk-v0)
-from edubiped.pretrained import gait_period
+from edubiped.pretrained import env_config
 from edubiped.rl.checkpoints import load_policy, shipped_policy_path
 
 
@@ -30,7 +30,7 @@ def main():
         args.seconds = 5.0
 
     policy = load_policy(str(shipped_policy_path("walk")))
-    env = gymnasium.make("EduBiped-Walk-v0", config={"gait_period": gait_period(policy)})  # the policy's clock
+    env = gymnasium.make("EduBiped-Walk-v0", config=env_config(policy))  # the policy's clock and turn input
     obs, info = env.reset(seed=0)
     control_dt = env.unwrapped.control_dt
     for step in range(int(round(args.seconds / control_dt))):

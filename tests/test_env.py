@@ -315,7 +315,7 @@ def test_the_shipped_walk_policy_walks():
     path = shipped_policy_path("walk")
     assert path is not None, "edubiped/policies/walk.pt is missing"
     policy = load_policy(str(path))
-    env = BipedEnv(skill="walk", config={"gait_period": pretrained.gait_period(policy)})
+    env = BipedEnv(skill="walk", config=pretrained.env_config(policy))
     obs, info = env.reset(seed=0)
     start = info["pelvis_position"].copy()
     steps = int(round(10.0 / env.control_dt))

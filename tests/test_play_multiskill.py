@@ -9,7 +9,7 @@ from click.testing import CliRunner
 from edubiped.cli import main
 from edubiped.rl.training import train_run
 from edubiped.render.player import (
-    DEFAULT_SCHEDULE_SECONDS, DEFAULT_SPEED_SCHEDULE, DRIVE_SCHEDULE, PlayerControls, CommandSchedule, apply_commands,
+    DEFAULT_SPEED_SCHEDULE, DRIVE_SCHEDULE, DRIVE_SCHEDULE_SECONDS, CommandSchedule, PlayerControls, apply_commands,
 )
 from edubiped.render.scene import FORCE_ARROW_BODY_WEIGHT_M, FORCE_ARROW_MAX_M, force_arrow_lengths, resultant_per_body
 from extras import require, require_offscreen_rendering
@@ -157,11 +157,16 @@ def test_with_stand_and_walk_shipped_play_is_the_multiskill_biped_with_the_defau
     assert "shipped multi-skill biped" in result.output
     (call,) = calls
     assert set(call["policies_by_skill"]) == {"stand", "walk"} and call["skill"] == "walk"
-    assert str(call["schedule"]) == "0:1,5:0,9:1" and call["seconds"] == DEFAULT_SCHEDULE_SECONDS == 14.0
+    # the shipped walk turns: the drive around a course, its first 30 s
+    assert str(call["schedule"]) == str(CommandSchedule.parse(DRIVE_SCHEDULE))
+    assert call["seconds"] == DRIVE_SCHEDULE_SECONDS == 30.0
     env = call["make_env"](None)
     assert isinstance(env, PlayerSkillEnv) and env.skills == ("stand", "walk") and env.skill == "walk"
     # the episode is long enough for the whole schedule
-    assert env._vec.config["episode_steps"] * env.control_dt >= DEFAULT_SCHEDULE_SECONDS
+    assert env._vec.config["episode_steps"] * env.control_dt >= DRIVE_SCHEDULE_SECONDS
+    # the walk's commands as it was trained on them, the player's stick and pushes in place of the training's
+    assert env._vec.turning and env._vec.skill_configs["walk"]["turn_rate"] == [-0.7, 0.7]
+    assert env._vec.config["push_force"] == 0.0 and env._vec.config["command_interval"] == 0.0
     # --skill plays that skill's shipped policy alone, as before
     calls.clear()
     result = CliRunner().invoke(main, ["play", "--headless", "--record", "demo.mp4", "--skill", "walk"])
@@ -274,12 +279,11 @@ def test_a_live_game_plays_on_past_the_training_time_limit():
     """Live, an episode ends at a fall or the player's r, not at the training's 30 s; a recording keeps
     its length (the default schedule's for the shipped pair)."""
     from edubiped import playing
-    from edubiped.render.player import DEFAULT_SCHEDULE_SECONDS
 
     for skill in (None, "walk"):  # the shipped pair, the shipped walk alone
         live = playing.choose(skill=skill)
         env = live.make_env(None)
         assert live.episode_steps == playing.LIVE_EPISODE_STEPS == env.config["episode_steps"], skill
     recorded = playing.choose(recording=True)
-    assert recorded.episode_steps is None and recorded.seconds == DEFAULT_SCHEDULE_SECONDS
+    assert recorded.episode_steps is None and recorded.seconds == DRIVE_SCHEDULE_SECONDS  # the shipped walk turns
     assert recorded.make_env(None).config["episode_steps"] < playing.LIVE_EPISODE_STEPS

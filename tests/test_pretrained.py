@@ -24,7 +24,7 @@ def test_the_shipped_walk_policy_is_a_deterministic_numpy_callable():
     env.step(action)
     assert walk.env_config == {"gait_period": 1.0, "turn_rate": 0.0}  # a clock of a stride a second, and it turns
     wrong, _ = gymnasium.make("EduBiped-Walk-v0").reset(seed=0)  # no clock
-    with pytest.raises(ValueError, match="make its env with the env.gait_period it was trained with"):
+    with pytest.raises(ValueError, match="it lacks gait_clock and turn_rate; make the env with the env.gait_period"):
         walk(wrong)
     stand = pretrained.load("stand")  # trained without a clock: it reads the walk's observation without it
     assert np.array_equal(stand(obs), stand(obs[:-2]))

@@ -39,11 +39,12 @@ def random_state(rng):
 
 
 def observe(env, q, v, body_contact, history, steps, target):
-    """The env's observation of one agent in state (q, v) with this episode bookkeeping: the
-    observation code the env's kernels run (edubiped.envs.observations.observe_agent)."""
+    """The env's observation of one agent in state (q, v) with this episode bookkeeping (no gait
+    clock, facing +x as commanded, no turn): the observation code the env's kernels run
+    (edubiped.envs.observations.observe_agent)."""
     out, pose = np.zeros(OBSERVATION_SIZE, np.float32), np.zeros(POSE_SIZE)
     observe_agent(TREE, observation_workspace(TREE, len(biped.BODY_NAMES)), q, v, body_contact, env._rules,
-                   history, steps, steps, target, out, pose)
+                   history, steps, 0.0, target, np.zeros(3), 0.0, out, pose)
     return out
 
 

@@ -560,7 +560,10 @@ def trained_commands(policy, skill):
     """The commands ``policy`` was trained on for ``skill``, {env key: value} of target_velocity and
     turn_rate: its single-skill run's [env] table, or its multi-skill run's ``multiskill.skill_env``
     of the skill (the skill table's own where neither says)."""
-    config = (getattr(policy, "metadata", None) or {}).get("config") or {}
+    metadata = getattr(policy, "metadata", None) or {}
+    config = metadata.get("config") or {}
+    if metadata.get("skill") not in (None, skill):  # another skill's policy: nothing of this one's
+        return {}
     if is_multiskill(config):
         table = (config["multiskill"].get("skill_env") or {}).get(skill) or {}
     else:
