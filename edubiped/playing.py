@@ -169,7 +169,9 @@ def choose(run=None, skill=None, assist=False, seconds=None, recording=False, sc
     live = None if recording or seconds is not None else LIVE_EPISODE_STEPS
     policies = load_multiskill(run) if run is not None else (shipped_multiskill() if skill is None else None)
     if run is None and policies is not None:
-        notes.append("playing the shipped multi-skill biped (stand.pt and walk.pt): Up/Down start and stop it")
+        turning = multiskill.trained_commands(policies["walk"], "walk").get("turn_rate") is not None
+        notes.append("playing the shipped multi-skill biped (stand.pt and walk.pt): Up/Down start and stop it"
+                     + (", Left/Right turn it" if turning else ""))
     if policies is not None:
         skill = skill or ("walk" if "walk" in policies else next(iter(policies)))
         if skill not in policies:
