@@ -5,7 +5,6 @@
 termination rules, and ``reward_kernel`` sums the reward terms (``edubiped.envs.rewards``).
 ``restart_kernel`` starts new episodes.
 """
-import math
 from collections import namedtuple
 
 import numpy as np
@@ -206,12 +205,9 @@ def _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace
         history[k, window, 0], history[k, window, 1] = q[k, 0], q[k, 1]
         follow_command(command[k], turn[k], q[k, 0], q[k, 1], rules.control_dt)
         row = blown_up_row if unstable[k] else obs[k]  # a blown-up agent's observation goes to scratch
-        average_velocity[k, 0], average_velocity[k, 1] = observe_agent(
+        average_velocity[k, 0], average_velocity[k, 1], out.path_lateral[k] = observe_agent(
             tree, workspace, q[k], v[k], body_contact[k], rules, history[k], steps[k], clock_phase[k], target[k],
             command[k], turn[k], row, pose[k])
-        heading_cos, heading_sin = math.cos(command[k, 0]), math.sin(command[k, 0])
-        out.path_lateral[k] = (-heading_sin * (pose[k, POSE.pelvis_position] - command[k, 1])
-                               + heading_cos * (pose[k, POSE.pelvis_position + 1] - command[k, 2]))
         # the pelvis' ω_z (heading axes keep the world's z), averaged
         yaw_average[k] += rules.yaw_smoothing * (row[AT.body_angular_velocity + 2] - yaw_average[k])
         out.yaw_rate[k] = yaw_average[k]

@@ -175,7 +175,8 @@ def _observe_body(tree, workspace, q, v, rules, command, out, pose):
     """Fill one agent's observation parts that come from its configuration q and velocity v (all
     but ``average_velocity``, ``target_velocity``, ``ground_contact`` and the optional parts, from
     the episode's bookkeeping: ``observe_agent``), and its ``pose`` row. ``command``: the agent's
-    (ψ̂, path x, path y), the commanded heading (rad) and a point of the commanded path (m)."""
+    (ψ̂, path x, path y), the commanded heading (rad) and a point of the commanded path (m). Returns
+    (the pelvis' offset off the commanded path in float64, m; cos ψ̂, sin ψ̂)."""
     data, com, com_velocity, omega = workspace
     forward_kinematics_kernel(tree, data, q, v)
     # Scalar indexing into arrays bound once: slices and lookups inside the loops would each cost
@@ -189,7 +190,8 @@ def _observe_body(tree, workspace, q, v, rules, command, out, pose):
     # the commanded heading ĥ = (cos ψ̂, sin ψ̂) and its left n̂ = (-sin ψ̂, cos ψ̂): the commanded axes
     hc, hs = math.cos(command[0]), math.sin(command[0])
     out[AT.pelvis_height] = p_world[pelvis, 2]
-    out[AT.pelvis_lateral] = -hs * (p_world[pelvis, 0] - command[1]) + hc * (p_world[pelvis, 1] - command[2])
+    lateral = -hs * (p_world[pelvis, 0] - command[1]) + hc * (p_world[pelvis, 1] - command[2])
+    out[AT.pelvis_lateral] = lateral
     out[AT.heading] = c * hc + s * hs  # cos(ψ - ψ̂)
     out[AT.heading + 1] = s * hc - c * hs  # sin(ψ - ψ̂)
     for r in range(3):  # gravity direction -ẑ in body coordinates: -(row 2 of R)
@@ -218,6 +220,7 @@ def _observe_body(tree, workspace, q, v, rules, command, out, pose):
     pose[POSE.pelvis_up] = R_world[pelvis, 2, 2]
     pose[POSE.torso_up] = R_world[torso, 2, 2]
     pose[POSE.pelvis_forward] = R_world[pelvis, 0, 0] * hc + R_world[pelvis, 1, 0] * hs
+    return lateral, hc, hs
 
 
 @njit(cache=True, inline="always")
@@ -261,12 +264,11 @@ def follow_command(command, turn, x, y, dt):
 def observe_agent(tree, workspace, q, v, body_contact, rules, history, steps, clock_phase, target, command, turn,
                   out, pose):
     """Fill one agent's whole observation row and pose row; returns its average velocity v̄ along
-    and across the commanded heading ψ̂ = command[0] (m/s). ``steps``: decisions in the episode;
+    and across the commanded heading ψ̂ = command[0] (m/s) and its offset off the commanded path (m). ``steps``: decisions in the episode;
     ``clock_phase``: the gait clock's phase in [0, 1); ``target``, ``turn``: the commanded speed (m/s)
     and turn rate (rad/s); ``command``: (ψ̂, the commanded path's point x, y)."""
-    _observe_body(tree, workspace, q, v, rules, command, out, pose)
+    lateral, hc, hs = _observe_body(tree, workspace, q, v, rules, command, out, pose)
     world_x, world_y = _average_velocity(history, steps, rules.window, rules.control_dt)
-    hc, hs = math.cos(command[0]), math.sin(command[0])
     average_x, average_y = hc * world_x + hs * world_y, -hs * world_x + hc * world_y
     out[AT.average_velocity] = average_x
     out[AT.average_velocity + 1] = average_y
@@ -279,6 +281,6 @@ def observe_agent(tree, workspace, q, v, body_contact, rules, history, steps, cl
         out[CLOCK_AT + 1] = math.cos(angle)
     if rules.turn_at >= 0:
         out[rules.turn_at] = turn
-    return average_x, average_y
+    return average_x, average_y, lateral
 
 
