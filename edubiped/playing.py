@@ -84,9 +84,10 @@ def load_multiskill(run):
     a single-skill run or checkpoint; CheckpointError in one line when there is nothing at RUN."""
     path = find_checkpoint(run)
     try:
-        multiskill.load_checkpoint(path)
+        if not checkpoints.holds_skills(checkpoints.load_checkpoint(path)):
+            return None  # one skill's policy
     except CheckpointError:
-        return None  # not a multi-skill checkpoint: load_policy says what it is
+        return None  # not a checkpoint: load_policy says what it is
     return multiskill.load_skill_policies(path)
 
 

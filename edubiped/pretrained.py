@@ -28,8 +28,8 @@ from edubiped.rl.evaluation import STAND_BELOW, run_episodes, unassisted_env
 from edubiped.config import ConfigError
 from edubiped.envs.observations import OBSERVATION_SLICES, parts_of_size
 from edubiped.render.player import DRIVE_SCHEDULE, CommandSchedule
-from edubiped.rl.checkpoints import CheckpointError, find_checkpoint
-from edubiped.rl.multiskill import load_checkpoint as load_multiskill, load_skill_policies, trained_commands
+from edubiped.rl.checkpoints import CheckpointError, find_checkpoint, holds_skills, load_checkpoint
+from edubiped.rl.multiskill import load_skill_policies, trained_commands
 
 #: The skills a shipped policy may exist for, in the order ``acceptance`` checks them.
 SKILLS = ("walk", "stand")
@@ -103,16 +103,12 @@ def load_candidate(skill, source, checkpoint="latest", results_dir="results"):
     if skill not in SKILLS or not source:
         raise ConfigError(f"--policy {skill}={source}: expected SKILL=RUN with SKILL one of {', '.join(SKILLS)}")
     path = find_checkpoint(source, checkpoint, results_dir)
-    try:
-        load_multiskill(path)
-    except CheckpointError:
-        trained = load_policy(path)
-    else:
-        policies = load_skill_policies(path)
-        if skill not in policies:
-            raise CheckpointError(f"{path} holds no {skill!r} policy; it holds {', '.join(policies)}")
-        trained = policies[skill]
-    return _Deterministic(trained)
+    if not holds_skills(load_checkpoint(path)):
+        return _Deterministic(load_policy(path))
+    policies = load_skill_policies(path)
+    if skill not in policies:
+        raise CheckpointError(f"{path} holds no {skill!r} policy; it holds {', '.join(policies)}")
+    return _Deterministic(policies[skill])
 
 
 class _Deterministic:
@@ -165,12 +161,22 @@ def turns(policy):
 
 def env_config(policy):
     """The env keys ``policy`` needs beyond the defaults: {"gait_period": P} (its gait clock, s; 0 =
-    none, the observation without the clock), and for a policy that observes a commanded turn rate
-    {"turn_rate": 0.0} (straight on; set another, or turn with ``BipedVecEnv.set_turn_rate``)."""
-    config = {"gait_period": gait_period(policy)}
+    none, the observation without the clock), its ``gait_cadence_exponent`` where its clock followed
+    the commanded speed, and for a policy that observes a commanded turn rate {"turn_rate": 0.0}
+    (straight on; set another, or turn with ``BipedVecEnv.set_turn_rate``)."""
+    config = {"gait_period": gait_period(policy), **cadence_keys(policy)}
     if observes_turn(policy):
         config["turn_rate"] = 0.0
     return config
+
+
+def cadence_keys(policy):
+    """{"gait_cadence_exponent": α} where ``policy`` was trained with its clock's period following
+    the commanded speed (``edubiped.envs.rewards.clock_period``), else {}: the env it runs in must
+    run its clock the same way."""
+    config = (getattr(policy, "metadata", None) or {}).get("config") or {}
+    exponent = float((config.get("env") or {}).get("gait_cadence_exponent", 0.0))
+    return {"gait_cadence_exponent": exponent} if exponent > 0.0 else {}
 
 
 def observes_turn(policy):
@@ -268,6 +274,7 @@ def acceptance(seeds=10, seconds=20.0, first_seed=0, policies=None, switching_se
     turning = walk is not None and turns(walk)
     # an env for policies that observe a turn rate has one (0 unless a check turns)
     command_keys = {"turn_rate": 0.0} if any(observes_turn(p) for p in policies.values()) else {}
+    command_keys.update(cadence_keys(walk))  # and its clock's period as the walk's followed the speed
     if walk is not None:
         episodes, gait = _episodes("walk", walk, seeds, seconds, first_seed, gait=True, clock_period=clock,
                                    config=command_keys)
@@ -302,7 +309,7 @@ def acceptance(seeds=10, seconds=20.0, first_seed=0, policies=None, switching_se
             span, settle = TRACKING["turn_seconds"], TRACKING["turn_settle"]
             tracker = _Tracker(seeds, after=settle)
             episodes, _ = _episodes("walk", walk, seeds, span, first_seed, clock_period=clock, on_step=tracker,
-                                    config={"turn_rate": rate, "target_velocity": TRACKING["turn_speed"]})
+                                    config=dict(command_keys, turn_rate=rate, target_velocity=TRACKING["turn_speed"]))
             row = _summary(episodes, seeds, span)
             row.update(turn_rate=rate, mean_yaw_rate=float(np.mean(tracker.means()[1])),
                        mean_speed_second_half=float(np.mean(tracker.means()[0])))

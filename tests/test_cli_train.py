@@ -10,7 +10,7 @@ import pytest
 import torch
 from click.testing import CliRunner
 
-from edubiped.rl.checkpoints import CheckpointError, load_checkpoint, load_policy
+from edubiped.rl.checkpoints import CheckpointError, load_checkpoint, load_policy, policy_state
 from edubiped.cli import main
 from edubiped.rl.metrics import read_metrics
 from edubiped.rl.training import train_run
@@ -74,8 +74,9 @@ def test_resumed_run_equals_uninterrupted_run(tmp_path):
     full = load_checkpoint(tmp_path / "full" / "checkpoints" / "latest.pt")
     half = load_checkpoint(tmp_path / "half" / "checkpoints" / "latest.pt")
     assert full["env_steps"] == half["env_steps"] == 2048
-    for key in full["model"]:
-        assert torch.equal(full["model"][key], half["model"][key]), key
+    full, half = policy_state(full)["model"], policy_state(half)["model"]
+    for key in full:
+        assert torch.equal(full[key], half[key]), key
     assert read_metrics(tmp_path / "full")[-1]["mean_return"] == read_metrics(tmp_path / "half")[-1]["mean_return"]
 
 
@@ -105,8 +106,9 @@ def test_keyboard_interrupt_saves_and_resume_matches(tmp_path, monkeypatch):
     a = load_checkpoint(tmp_path / "straight" / "checkpoints" / "latest.pt")
     b = load_checkpoint(tmp_path / "cut" / "checkpoints" / "latest.pt")
     assert a["env_steps"] == b["env_steps"] == 2048
-    for key in a["model"]:
-        assert torch.equal(a["model"][key], b["model"][key]), key
+    a, b = policy_state(a)["model"], policy_state(b)["model"]
+    for key in a:
+        assert torch.equal(a[key], b[key]), key
     straight = [r["mean_return"] for r in read_metrics(tmp_path / "straight")]
     cut = [r["mean_return"] for r in read_metrics(tmp_path / "cut")]
     np.testing.assert_array_equal(straight, cut)  # NaN (no episode ended yet) counts as equal
@@ -160,7 +162,7 @@ def test_export_policy_keeps_what_acting_needs_and_nothing_to_resume(tmp_path):
     result = runner.invoke(main, ["export-policy", "x", str(out), "--results-dir", str(tmp_path)])
     assert result.exit_code == 0 and "wrote" in result.output, result.output
     slim = load_checkpoint(out)
-    assert "optimizer" not in slim and "env_state" not in slim
+    assert "env_state" not in slim and "optimizer" not in policy_state(slim) and set(slim["policies"]) == {"reach"}
     assert out.stat().st_size < (tmp_path / "x" / "checkpoints" / "best.pt").stat().st_size
     full, shipped = load_policy(tmp_path / "x", checkpoint="best"), load_policy(out)
     obs = [0.1, 0.2, 0.0, 0.0]

@@ -14,7 +14,7 @@ from edubiped import biped
 from edubiped.cli import main
 from edubiped.config import ConfigError, load_config
 from edubiped.envs import BipedVecEnv
-from edubiped.rl.checkpoints import load_checkpoint
+from edubiped.rl.checkpoints import load_checkpoint, policy_state
 
 TABLE = {"enabled": True, "lessons": [1.0, 0.5, 0.0], "milestone_time": 10.0, "milestone_count": 2,
          "advance_factor": 1.5, "reward_ratio": 0.8, "progress_mix": 0.0}
@@ -228,8 +228,8 @@ def test_resume_keeps_the_lesson_milestones_and_expert_reward(tmp_path):
     a = load_checkpoint(tmp_path / "straight" / "checkpoints" / "latest.pt")
     b = load_checkpoint(tmp_path / "cut" / "checkpoints" / "latest.pt")
     assert a["env_state"]["curriculum"] == b["env_state"]["curriculum"]
-    for key in a["model"]:
-        assert torch.equal(a["model"][key], b["model"][key]), key
+    for key, value in policy_state(a)["model"].items():
+        assert torch.equal(value, policy_state(b)["model"][key]), key
     assert (tmp_path / "straight" / "curriculum.csv").read_text() == (tmp_path / "cut" / "curriculum.csv").read_text()
     assert (tmp_path / "straight" / "plots" / "curriculum.png").exists()
 

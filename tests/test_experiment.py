@@ -75,11 +75,9 @@ MULTISKILL_TINY = ["env.num_agents=4", "ppo.buffer_size=128", "ppo.batch_size=64
 
 
 def _first_layer(path, policy=None):
-    import torch
+    from edubiped.rl.checkpoints import load_checkpoint, policy_state
 
-    data = torch.load(path, weights_only=True)
-    state = data["policies"][policy] if policy else data
-    return state["model"]["actor_mean.0.weight"]
+    return policy_state(load_checkpoint(path), policy)["model"]["actor_mean.0.weight"]
 
 
 def test_the_multiskill_experiment_side_by_side_every_arm_started_from_a_walker(tmp_path):

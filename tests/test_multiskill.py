@@ -1,6 +1,7 @@
 """Multi-skill learning (seed paper §5.5, docs/multiskill.md): skills per agent in the env, the
 ControllerAgent's inputs and timed switches, per-skill policies trained in conjunction, the setups,
 checkpoints that hold every policy, and the one-line errors."""
+import copy
 import math
 
 import numpy as np
@@ -12,7 +13,9 @@ from edubiped.envs import BipedVecEnv, OBSERVATION_SLICES
 from edubiped.envs.controller import ControllerAgent, HeuristicInput, PlayerInput, foot_event
 from edubiped.envs.skills import SKILL_TABLE, Skill, add_skill
 from edubiped.rl import multiskill
-from edubiped.rl.multiskill import MultiSkillTrainer, check_multiskill, skills_at
+from edubiped.rl import ppo
+from edubiped.rl.checkpoints import load_checkpoint
+from edubiped.rl.multiskill import check_multiskill, make_multiskill_trainer, skills_at
 from edubiped.rl.metrics import MetricsLog
 from edubiped.rl.training import train_run
 
@@ -27,7 +30,7 @@ def tiny_config(*extra):
 
 def tiny_trainer(*extra, seed=0):
     config = tiny_config(*extra)
-    return MultiSkillTrainer(multiskill.make_multiskill_env(config, seed=seed), config, seed=seed)
+    return make_multiskill_trainer(multiskill.make_multiskill_env(config, seed=seed), config, seed=seed)
 
 
 class FakeEnv:
@@ -185,9 +188,11 @@ def test_each_policy_learns_only_from_its_own_skills_steps_and_a_switch_is_a_boo
     trainer = tiny_trainer("multiskill.switch_probability=0.1")
     grids, batches = [], []
     collect = trainer.collect
-    monkeypatch.setattr(trainer, "collect", lambda steps: grids.append(collect(steps)) or grids[-1])
-    update = multiskill.ppo_update
-    monkeypatch.setattr(multiskill, "ppo_update", lambda model, *args, **kw: batches.append((model, args[1]))
+    before_update = []  # the policies as they were when they valued the rollout
+    monkeypatch.setattr(trainer, "collect", lambda steps: grids.append(collect(steps))
+                        or before_update.append(copy.deepcopy(trainer.policies)) or grids[-1])
+    update = ppo.ppo_update
+    monkeypatch.setattr(ppo, "ppo_update", lambda model, *args, **kw: batches.append((model, args[1]))
                         or update(model, *args, **kw))
     trainer.train_one_update()
     grid = grids[0]
@@ -207,18 +212,21 @@ def test_each_policy_learns_only_from_its_own_skills_steps_and_a_switch_is_a_boo
     t_k = [(t, k) for t in range(skill.shape[0] - 1) for k in range(skill.shape[1]) if skill[t + 1, k] != skill[t, k]]
     switches = [(t, k) for t, k in t_k if not grid["segment_ends"][t, k] or not grid["terminated"][t, k]]
     assert switches, "no switch in the rollout"
-    advantages, returns, values = trainer.advantages(grid, update_return_stats=False)
+    n = skill.shape[1]
+    seen = dict(zip(grid["bootstrap_index"].tolist(), grid["bootstrap_obs"]))  # s_{t+1} as the old policy saw it
+    advantages, _ = ppo.compute_gae(grid["scaled_rewards"], grid["values"], grid["next_values"], grid["terminated"],
+                                    grid["segment_ends"], trainer.ppo["gamma"], trainer.ppo["lambd"])
     gamma = trainer.ppo["gamma"]
     for t, k in switches:
         assert grid["segment_ends"][t, k] and not grid["terminated"][t, k]
-        old, new = grid["next_obs"][t, k], grid["obs"][t + 1, k]
+        old, new = seen[t * n + k], grid["raw_obs"][t + 1, k]
         rest = torch.ones(old.shape[0], dtype=torch.bool)
         rest[TARGET] = False
-        assert torch.equal(old[rest], new[rest])
-        policy = trainer.policies[int(owner[t, k])]
+        assert torch.equal(old[rest], new[rest]) and not torch.equal(old, new)
+        policy = before_update[0][int(owner[t, k])]
         v_next = policy.model.value(policy.normalizer.normalize(old[None]))[0].detach()
         assert float(grid["next_values"][t, k]) == pytest.approx(float(v_next), abs=1e-5)
-        expected = grid["scaled_rewards"][t, k] + gamma * grid["next_values"][t, k] - values[t, k]
+        expected = grid["scaled_rewards"][t, k] + gamma * grid["next_values"][t, k] - grid["values"][t, k]
         assert float(advantages[t, k]) == pytest.approx(float(expected), abs=1e-5)
 
 
@@ -260,7 +268,7 @@ def test_a_checkpoint_holds_every_policy_and_resumes_exactly(tmp_path):
     config = tiny_config("ppo.max_steps=768", "curriculum.enabled=true", "multiskill.switch_probability=0.05")
     straight = train_run(config, tmp_path / "straight", echo=lambda line: None)
     train_run(config, tmp_path / "resumed", echo=lambda line: None, stop_after_updates=2)
-    data = multiskill.load_checkpoint(tmp_path / "resumed" / "checkpoints" / "latest.pt")
+    data = load_checkpoint(tmp_path / "resumed" / "checkpoints" / "latest.pt")
     assert set(data["policies"]) == {"stand", "walk"} and data["updates"] == 2
     resumed = train_run(config, tmp_path / "resumed", resume=True, echo=lambda line: None)
     assert resumed.env_steps == straight.env_steps == 768
@@ -285,7 +293,7 @@ def test_policies_start_from_a_single_skill_run_or_another_multi_skill_run(tmp_p
     single = load_config("walk", [t for t in TINY if not t.startswith("multiskill")]
                          + ["ppo.max_steps=256", "env.gait_period=0.0"])
     train_run(single, tmp_path / "walk-run", echo=lambda line: None, make_plots_at_end=False)
-    walk_weights = torch.load(tmp_path / "walk-run" / "checkpoints" / "latest.pt", weights_only=True)["model"]
+    walk_weights = load_checkpoint(tmp_path / "walk-run" / "checkpoints" / "latest.pt")["policies"]["walk"]["model"]
     config = tiny_config("ppo.max_steps=256")
     lines = []
     trainer = train_run(config, tmp_path / "start", initialize_from=[f"walk={tmp_path / 'walk-run'}"],
@@ -297,7 +305,7 @@ def test_policies_start_from_a_single_skill_run_or_another_multi_skill_run(tmp_p
     train_run(config, tmp_path / "both", echo=lambda line: None)  # a finished multi-skill run
     again = train_run(config, tmp_path / "again", echo=lambda line: None, stop_after_updates=0,
                                             initialize_from=[f"stand={tmp_path / 'both'}"])
-    saved = multiskill.load_checkpoint(tmp_path / "both" / "checkpoints" / "latest.pt")["policies"]["stand"]["model"]
+    saved = load_checkpoint(tmp_path / "both" / "checkpoints" / "latest.pt")["policies"]["stand"]["model"]
     stand_again = again.policies[again.names.index("stand")].model.state_dict()
     assert all(torch.equal(stand_again[k], v) for k, v in saved.items())
     for bad, message in (("walk", r"takes POLICY=RUN, e\.g\. walk=results/walk-3M, with POLICY one of"),
@@ -308,18 +316,17 @@ def test_policies_start_from_a_single_skill_run_or_another_multi_skill_run(tmp_p
 
 
 def test_a_skills_policy_is_exported_from_a_multi_skill_run_and_acts_the_same(tmp_path):
-    from edubiped.rl.checkpoints import CheckpointError, load_policy
-    from edubiped.rl.multiskill import export_skill_policy
+    from edubiped.rl.checkpoints import CheckpointError, export_policy, load_policy
 
     train_run(tiny_config("ppo.max_steps=256"), tmp_path / "both", echo=lambda line: None)
     assert (tmp_path / "both" / "plots" / "skills.png").stat().st_size > 0  # the curves, per skill and policy
-    export_skill_policy(tmp_path / "both", tmp_path / "stand.pt", "stand", checkpoint="latest")
+    export_policy(tmp_path / "both", tmp_path / "stand.pt", "latest", skill="stand")
     exported, in_run = load_policy(tmp_path / "stand.pt"), multiskill.load_skill_policies(tmp_path / "both")["stand"]
     obs = np.random.default_rng(0).normal(size=(5, in_run.metadata["obs_dim"])).astype(np.float32)
     assert exported.metadata["skill"] == "stand"
     assert np.array_equal(exported.act(obs, deterministic=True), in_run.act(obs, deterministic=True))
     with pytest.raises(CheckpointError, match=r"multi-skill run: name the skill to export, one of stand, walk"):
-        export_skill_policy(tmp_path / "both", tmp_path / "x.pt", checkpoint="latest")
+        export_policy(tmp_path / "both", tmp_path / "x.pt", "latest")
 
 
 # -- bad input: one line naming the culprit and what is valid --------------------------------------

@@ -12,8 +12,8 @@ import pytest
 import torch
 
 from edubiped.config import ConfigError, load_config
-from edubiped.rl import multiskill, ppo
-from edubiped.rl.checkpoints import load_checkpoint as load_single
+from edubiped.rl import ppo
+from edubiped.rl.checkpoints import FORMAT, load_checkpoint
 from edubiped.rl.ppo import tensors_to_numpy
 from edubiped.rl.runs import load_run_config
 from edubiped.rl.training import train_run
@@ -49,7 +49,6 @@ def test_the_rollout_runs_on_run_rollout_threads(tmp_path, monkeypatch, threads_
     """run.threads = 0: the update on run.torch_threads, the rollout on run.rollout_threads."""
     seen = []
     spy(monkeypatch, ppo, "collect_rollout", lambda *args: seen.append(torch.get_num_threads()))
-    spy(monkeypatch, multiskill.MultiSkillTrainer, "collect", lambda *args: seen.append(torch.get_num_threads()))
     config = load_config(name, TINY + ["ppo.max_steps=128", "run.threads=0", "run.torch_threads=2",
                                        "run.rollout_threads=1"])
     train_run(config, tmp_path / name, echo=lambda line: None, make_plots_at_end=False)
@@ -71,12 +70,11 @@ def test_ctrl_c_during_an_update_names_what_latest_holds(tmp_path, monkeypatch, 
             raise Stop()
 
     spy(monkeypatch, ppo, "ppo_update", count)
-    spy(monkeypatch, multiskill, "ppo_update", count)
     lines = []
     trainer = train_run(load_config(name, TINY + ["run.threads=1"]), tmp_path / name, echo=quiet(lines),
                         make_plots_at_end=False)
     latest = tmp_path / name / "checkpoints" / "latest.pt"
-    held = (multiskill.load_checkpoint if name == "multiskill" else load_single)(latest)
+    held = load_checkpoint(latest)
     assert trainer.interrupted == "SIGINT" and trainer.updates == held["updates"] == 1
     assert lines[-1].startswith("interrupted (SIGINT): checkpoints/latest.pt holds update 1 ("), lines[-1]
     with open(tmp_path / name / "metrics.csv") as handle:
@@ -89,7 +87,6 @@ def test_a_non_finite_loss_is_reported_in_one_line(tmp_path, monkeypatch, name):
         return {"nan_stopped": 1.0}
 
     monkeypatch.setattr(ppo, "ppo_update", nan_loss)
-    monkeypatch.setattr(multiskill, "ppo_update", nan_loss)
     lines = []
     train_run(load_config(name, TINY + ["ppo.max_steps=128", "run.threads=1"]), tmp_path / name,
               echo=quiet(lines), make_plots_at_end=False)
@@ -129,10 +126,16 @@ def test_run_folders_of_the_two_loops_before_still_resume(tmp_path, run):
     a multi-skill loop of their own (tests/data/legacy_runs: 2 agents, a 1 x 8 network) resume here:
     the env's state comes back from the checkpoint, then one more update trains."""
     shutil.copytree(OLD_RUNS / run, tmp_path / run)
-    saved = tensors_to_numpy(torch.load(tmp_path / run / "checkpoints" / "latest.pt", weights_only=True)["env_state"])
+    old = torch.load(tmp_path / run / "checkpoints" / "latest.pt", weights_only=True)
+    saved = tensors_to_numpy(old["env_state"])
     config = load_run_config(tmp_path / run)
     restored = train_run(config, tmp_path / run, resume=True, echo=lambda line: None, make_plots_at_end=False,
                          stop_after_updates=0)
+    weights = {name: policy["model"] for name, policy in old["policies"].items()} if "policies" in old else \
+        {config["env"]["skill"]: old["model"]}  # the single-skill format kept its one policy at the top
+    assert set(weights) == set(restored.names)
+    for policy in restored.policies:
+        assert all(torch.equal(value, weights[policy.name][key]) for key, value in policy.model.state_dict().items())
     state = restored.env.state
     for old_name, value in saved["env"].items():
         name = "episode_return" if old_name == "_return" else old_name.lstrip("_")
@@ -141,3 +144,31 @@ def test_run_folders_of_the_two_loops_before_still_resume(tmp_path, run):
     config["ppo"]["max_steps"] = restored.env_steps + 1
     more = train_run(config, tmp_path / run, resume=True, echo=lambda line: None, make_plots_at_end=False)
     assert more.updates == restored.updates + 1
+
+
+@pytest.mark.parametrize("name, policies", [("walk", {"walk"}), ("multiskill", {"stand", "walk"})])
+def test_every_run_writes_the_one_checkpoint_format(tmp_path, name, policies):
+    """One format for one skill or many: every policy by name, the trainer's state beside them."""
+    train_run(load_config(name, TINY + ["run.threads=1"]), tmp_path / name, echo=lambda line: None,
+              make_plots_at_end=False, stop_after_updates=1)
+    data = torch.load(tmp_path / name / "checkpoints" / "latest.pt", weights_only=True)
+    assert data["format"] == FORMAT and set(data["policies"]) == policies
+    assert data["skill"] == (None if name == "multiskill" else "walk") and data["updates"] == 1
+    for policy in data["policies"].values():
+        assert {"model", "optimizer", "normalizer", "return_stats", "ppo", "env_steps", "updates"} <= set(policy)
+
+
+def test_a_policy_file_of_the_single_skill_format_before_loads_and_acts_the_same(tmp_path):
+    """A policy file as ``export-policy`` wrote it before the one format (edubiped-ppo-v1: the
+    policy's model and normaliser at the top level) loads as one of today's."""
+    from edubiped.rl.checkpoints import SINGLE_SKILL_V1, load_policy, policy_state, shipped_policy_path
+
+    shipped = load_checkpoint(shipped_policy_path("walk"))
+    state = policy_state(shipped, "walk")
+    old = {"format": SINGLE_SKILL_V1, "model": state["model"], "normalizer": state["normalizer"],
+           "obs_dim": shipped["obs_dim"], "act_dim": shipped["act_dim"], "config": shipped["config"], "skill": "walk",
+           "env": "biped", "env_steps": shipped["env_steps"]}
+    torch.save(old, tmp_path / "walk_v1.pt")
+    before, now = load_policy(tmp_path / "walk_v1.pt"), load_policy(shipped_policy_path("walk"))
+    obs = np.random.default_rng(0).normal(size=(20, now.obs_dim)).astype(np.float32)
+    assert np.array_equal(before.act(obs), now.act(obs)) and before.metadata["skill"] == "walk"

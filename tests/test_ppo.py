@@ -6,7 +6,7 @@ import torch
 
 from edubiped.rl.checkpoints import load_checkpoint, save_checkpoint
 from edubiped.config import defaults
-from edubiped.rl.ppo import (ActorCritic, PPOTrainer, RunningObsNormalizer, collect_rollout, compute_gae,
+from edubiped.rl.ppo import (ActorCritic, Learner, PPOTrainer, RunningObsNormalizer, collect_rollout, compute_gae,
                           ppo_losses, ppo_update)
 from edubiped.envs.toy import PointMassVecEnv
 
@@ -156,11 +156,11 @@ def test_rollout_bootstraps_truncation_from_final_obs():
 
     env = RecordingEnv(3, config={"max_episode_steps": 4}, seed=0)
     torch.manual_seed(0)
-    model = ActorCritic(4, 2, num_layers=1, hidden_units=16)
-    norm = RunningObsNormalizer(4)
+    policy = Learner("policy", 4, 2, small_ppo(num_layers=1, hidden_units=16, normalize=False))
+    model = policy.model
     obs, _ = env.reset(seed=0)
     state = RolloutState(obs, 3)
-    r = collect_rollout(env, model, norm, state, 10, time_horizon=1000, generator=torch.Generator().manual_seed(0))
+    r = collect_rollout(env, [policy], state, 10, time_horizon=1000, generator=torch.Generator().manual_seed(0))
     info = env.infos[3]  # step index 3: every agent hits the 4-step limit (unless it left the arena)
     truncated = info["_final_obs"] & ~info["fell"]
     assert truncated.any()
@@ -177,9 +177,9 @@ def test_time_horizon_cuts_segments():
     from edubiped.rl.ppo import RolloutState
 
     env = PointMassVecEnv(2, config={"max_episode_steps": 1000, "arena_radius": 1e9}, seed=0)
-    model = ActorCritic(4, 2, num_layers=1, hidden_units=8)
+    policy = Learner("policy", 4, 2, small_ppo(num_layers=1, hidden_units=8))
     obs, _ = env.reset(seed=0)
-    r = collect_rollout(env, model, RunningObsNormalizer(4), RolloutState(obs, 2), 10, time_horizon=4,
+    r = collect_rollout(env, [policy], RolloutState(obs, 2), 10, time_horizon=4,
                         generator=torch.Generator().manual_seed(0))
     ends = r["segment_ends"][:, 0].tolist()
     assert ends == [False, False, False, True, False, False, False, True, False, True]
@@ -237,7 +237,7 @@ def test_resume_from_checkpoint_continues_exactly(tmp_path):
 
     first = PPOTrainer(PointMassVecEnv(4, seed=5), ppo, seed=5)
     rows = rows_without_timing([first.train_one_update() for _ in range(2)])
-    save_checkpoint(tmp_path / "c.pt", first, config, "reach", "toy")
+    save_checkpoint(tmp_path / "c.pt", first, config, "toy")
     for _ in range(2):
         first.train_one_update()  # the "killed" process goes on a little; must not matter
 

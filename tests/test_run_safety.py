@@ -18,7 +18,7 @@ from edubiped.cli import main
 from edubiped.files import WriteError, atomic_write
 from edubiped.rl import checkpoints as checkpoints_module
 from edubiped.rl import ppo as ppo_module
-from edubiped.rl.checkpoints import load_checkpoint
+from edubiped.rl.checkpoints import load_checkpoint, policy_state
 from edubiped.rl.metrics import read_metrics
 from edubiped.rl.runlock import RunLock, RunLocked, read_lock
 
@@ -42,8 +42,8 @@ def dead_pid():
 
 def assert_same_run(a, b):
     """Run folders a and b end with the same weights and logged the same returns."""
-    wa = load_checkpoint(a / "checkpoints" / "latest.pt")["model"]
-    wb = load_checkpoint(b / "checkpoints" / "latest.pt")["model"]
+    wa = policy_state(load_checkpoint(a / "checkpoints" / "latest.pt"))["model"]
+    wb = policy_state(load_checkpoint(b / "checkpoints" / "latest.pt"))["model"]
     assert all(torch.equal(wa[key], wb[key]) for key in wa)
     assert [r["mean_return"] for r in read_metrics(a)] == \
         pytest.approx([r["mean_return"] for r in read_metrics(b)], nan_ok=True)

@@ -291,7 +291,7 @@ def test_multi_skill_policies_use_the_term_too():
     config = load_config("multiskill", ["env.num_agents=4", "ppo.buffer_size=128", "ppo.batch_size=64",
                                         "ppo.num_layers=1", "ppo.hidden_units=16", "run.threads=1",
                                         "curriculum.enabled=false", "ppo.symmetry_weight=4"])
-    trainer = multiskill.MultiSkillTrainer(multiskill.make_multiskill_env(config, seed=0), config, seed=0)
+    trainer = multiskill.make_multiskill_trainer(multiskill.make_multiskill_env(config, seed=0), config, seed=0)
     row = trainer.train_one_update()
     for name in trainer.names:
         assert row[f"{name}/symmetry_loss"] > 0.0, name

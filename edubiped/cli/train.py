@@ -294,7 +294,7 @@ def register(main, bench):
         """
         from pathlib import Path
 
-        from edubiped.rl.multiskill import export_skill_policy
+        from edubiped.rl.checkpoints import export_policy
 
         suffix = Path(out).suffix.lower()
         if suffix not in (".pt", ".pth", ".onnx"):
@@ -303,9 +303,9 @@ def register(main, bench):
             if suffix == ".onnx":
                 from edubiped.rl.onnx_export import export_onnx
 
-                size = export_onnx(run, out, checkpoint, results_dir)
+                size = export_onnx(run, out, checkpoint, results_dir, skill)
             else:
-                size = export_skill_policy(run, out, skill, checkpoint, results_dir)
+                size = export_policy(run, out, checkpoint, results_dir, skill)
         click.echo(f"wrote {out} ({size / 1e6:.1f} MB)")
 
     @main.command()

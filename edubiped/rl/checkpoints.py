@@ -1,9 +1,15 @@
 """Checkpoints: save atomically, load safely (``weights_only=True``), explain problems in one line.
 
-A checkpoint is a dict of tensors and plain Python types only: the trainer's ``state_dict()``
-(model and optimiser state_dicts, normaliser statistics, RNG states, step counters, the env's own state
-if it exposes ``get_state()``) plus ``format``, ``config`` (the resolved configuration), ``skill`` and
-``env``. Nothing else is ever unpickled, so a checkpoint from a stranger cannot run code.
+A checkpoint is a dict of tensors and plain Python types only, one format for every run
+(``FORMAT``): the trainer's ``state_dict()`` (``policies``: per policy name its model and optimiser
+state_dicts, normaliser and return statistics, counters and ``[ppo]`` table; the RNG states, step
+counters, the rollout's carry-over, the env's own state if it exposes ``get_state()``, the steering's
+of a multi-skill run) plus ``format``, ``config`` (the resolved configuration), ``skill`` (the run's
+skill; None for a multi-skill run) and ``env``. A policy file (``export_policy``, what
+``edubiped/policies/`` ships) is the same format with only what acting needs: each policy's model,
+normaliser and ``[ppo]`` table. Nothing else is ever unpickled, so a checkpoint from a stranger cannot
+run code. Files written in the earlier formats of single-skill (``edubiped-ppo-v1``) and multi-skill
+runs (``edubiped-multiskill-v1``) load as this one (``upgrade``).
 """
 from pathlib import Path
 
@@ -14,7 +20,9 @@ from edubiped.envs.observations import CLOCK_PART, TURN_PART, fit_observation, p
 from edubiped.files import RESUME_HINT, atomic_write
 from edubiped.rl.ppo import ActorCritic, RunningObsNormalizer, TrainedPolicy
 
-FORMAT = "edubiped-ppo-v1"
+FORMAT = "edubiped-run-v2"
+SINGLE_SKILL_V1 = "edubiped-ppo-v1"  # a run of one policy: its model, optimiser, ... at the top level
+MULTISKILL_V1 = "edubiped-multiskill-v1"  # per-policy states, the controller and the schedule at the top
 CLOCK_SIZE = CLOCK_PART[1]  # the gait clock's part of the observation (sin, cos)
 TURN_SIZE = TURN_PART[1]  # the commanded turn rate's
 
@@ -29,20 +37,19 @@ def atomic_torch_save(obj, path, hint=RESUME_HINT):
     return atomic_write(path, lambda tmp: torch.save(obj, tmp), hint)
 
 
-def make_checkpoint(trainer, config, skill, env_name):
-    checkpoint = trainer.state_dict()
-    checkpoint.update({"format": FORMAT, "config": config, "skill": skill, "env": env_name})
-    return checkpoint
+def make_checkpoint(trainer, config, env_name):
+    """The trainer's state with what a reader needs: format, configuration, skill, env."""
+    skill = None if "multiskill" in config else config["env"]["skill"]
+    return dict(trainer.state_dict(), format=FORMAT, config=config, skill=skill, env=env_name)
 
 
-def save_checkpoint(path, trainer, config, skill, env_name):
-    atomic_torch_save(make_checkpoint(trainer, config, skill, env_name), path)
+def save_checkpoint(path, trainer, config, env_name):
+    atomic_torch_save(make_checkpoint(trainer, config, env_name), path)
 
 
-def load_checkpoint_file(path, format, what):
+def load_checkpoint_file(path):
     """The dict a checkpoint file holds, loaded with ``weights_only=True`` (nothing in it can run
-    code), if its ``format`` is ``format``; CheckpointError in one line otherwise (``what``: the
-    kind of checkpoint expected, for the message)."""
+    code), in any of the formats this package wrote; CheckpointError in one line otherwise."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
@@ -51,18 +58,65 @@ def load_checkpoint_file(path, format, what):
     except Exception as error:  # truncated file, not a torch file, or a forbidden pickle
         reason = str(error).strip().splitlines()[0][:120] if str(error).strip() else type(error).__name__
         raise CheckpointError(f"checkpoint {str(path)!r} is corrupt or not an edubiped checkpoint ({reason})") from None
-    if not isinstance(checkpoint, dict) or checkpoint.get("format") != format:
-        raise CheckpointError(f"checkpoint {str(path)!r} is not {what} (format {format})")
+    if not isinstance(checkpoint, dict) or checkpoint.get("format") not in (FORMAT, SINGLE_SKILL_V1, MULTISKILL_V1):
+        raise CheckpointError(f"checkpoint {str(path)!r} is not an edubiped checkpoint (format {FORMAT})")
+    return checkpoint
+
+
+#: The top-level keys of a single-skill checkpoint of format edubiped-ppo-v1 that are its policy's.
+V1_POLICY_KEYS = ("model", "optimizer", "normalizer", "return_stats")
+
+
+def upgrade(checkpoint):
+    """A checkpoint of an earlier format as one of ``FORMAT`` (the same tensors, regrouped): a
+    single-skill run's policy moves under ``policies[skill]``, a multi-skill run's controller and
+    schedule under ``steering``."""
+    if checkpoint.get("format") == SINGLE_SKILL_V1:
+        config = checkpoint.get("config") or {}
+        name = checkpoint.get("skill") or (config.get("env") or {}).get("skill") or "policy"
+        policy = {key: checkpoint[key] for key in V1_POLICY_KEYS if key in checkpoint}
+        policy.update(env_steps=int(checkpoint.get("env_steps", 0)), updates=int(checkpoint.get("updates", 0)),
+                      ppo=config.get("ppo") or {})
+        rest = {key: value for key, value in checkpoint.items() if key not in V1_POLICY_KEYS}
+        return dict(rest, format=FORMAT, policies={name: policy}, steering=None)
+    if checkpoint.get("format") == MULTISKILL_V1:
+        rest = {key: value for key, value in checkpoint.items() if key not in ("controller", "allowed")}
+        steering = {"controller": checkpoint["controller"], "allowed": checkpoint["allowed"]}
+        return dict(rest, format=FORMAT, steering=steering, skill=None)
     return checkpoint
 
 
 def load_checkpoint(path):
-    """Load and sanity-check a single-policy checkpoint; raises CheckpointError with a one-line reason."""
-    checkpoint = load_checkpoint_file(path, FORMAT, "an edubiped PPO checkpoint")
-    for key in ("model", "normalizer", "obs_dim", "act_dim", "config"):
+    """Load, upgrade (``upgrade``) and sanity-check a checkpoint or policy file; raises
+    CheckpointError with a one-line reason."""
+    checkpoint = upgrade(load_checkpoint_file(path))
+    for key in ("policies", "obs_dim", "act_dim", "config"):
         if key not in checkpoint:
             raise CheckpointError(f"checkpoint {str(path)!r} is incomplete: it has no {key!r}")
+    for name, policy in checkpoint["policies"].items():
+        for key in ("model", "normalizer", "ppo"):
+            if key not in policy:
+                raise CheckpointError(f"checkpoint {str(path)!r} is incomplete: its {name} policy has no {key!r}")
     return checkpoint
+
+
+def holds_skills(checkpoint):
+    """Whether a loaded checkpoint is a multi-skill run's (policies for several skills), not one
+    skill's policy (a single-skill run's, or one exported of a multi-skill run)."""
+    return checkpoint.get("skill") is None and "multiskill" in checkpoint["config"]
+
+
+def policy_state(checkpoint, name=None, path="checkpoint"):
+    """One policy of a loaded checkpoint, with the checkpoint's ``obs_dim``: the one named ``name``,
+    or the only one it holds; CheckpointError in one line otherwise."""
+    policies = checkpoint["policies"]
+    if name in policies:
+        state = policies[name]
+    elif len(policies) == 1:
+        state = next(iter(policies.values()))
+    else:
+        raise CheckpointError(f"{path} holds the policies {', '.join(sorted(policies))}: name one of them")
+    return dict(state, obs_dim=int(checkpoint["obs_dim"]))
 
 
 def check_compatible(checkpoint, obs_dim, act_dim, skill=None, path="checkpoint"):
@@ -144,39 +198,54 @@ def find_checkpoint(path_or_run, which="latest", results_dir="results"):
     raise CheckpointError(f"no run or checkpoint at {str(path_or_run)!r} (looked in {results_dir}/ too)")
 
 
-def load_policy(path_or_run, checkpoint="latest", results_dir="results", seed=0):
-    """A :class:`edubiped.rl.ppo.TrainedPolicy` from a run folder, run id or ``.pt`` file.
+def load_policy(path_or_run, checkpoint="latest", results_dir="results", seed=0, skill=None):
+    """A :class:`edubiped.rl.ppo.TrainedPolicy` from a run folder, run id or ``.pt`` file: its
+    policy, or of a multi-skill run the policy named ``skill``.
 
     The result has ``act(obs, deterministic=True)`` and ``metadata`` (skill, obs_dim, act_dim,
     env_steps, config, env), which is what ``edubiped play`` and ``evaluate`` need.
     """
     path = find_checkpoint(path_or_run, checkpoint, results_dir)
     data = load_checkpoint(path)
-    ppo = data["config"]["ppo"]
+    state = policy_state(data, skill or data.get("skill"), path)
+    ppo = state["ppo"]
     model = ActorCritic(int(data["obs_dim"]), int(data["act_dim"]), ppo["num_layers"], ppo["hidden_units"],
                         ppo["activation"])
     try:
-        model.load_state_dict(data["model"])
+        model.load_state_dict(state["model"])
     except RuntimeError as error:
         raise CheckpointError(f"{path}: weights do not match its own config ({str(error).splitlines()[0]})") from None
     normalizer = RunningObsNormalizer(int(data["obs_dim"]))
-    normalizer.load_state_dict(data["normalizer"])
-    metadata = {"skill": data.get("skill"), "obs_dim": int(data["obs_dim"]), "act_dim": int(data["act_dim"]),
+    normalizer.load_state_dict(state["normalizer"])
+    metadata = {"skill": data.get("skill") or skill, "obs_dim": int(data["obs_dim"]), "act_dim": int(data["act_dim"]),
                 "env_steps": int(data.get("env_steps", 0)), "config": data["config"], "env": data.get("env"),
                 "path": str(path)}
     return TrainedPolicy(model, normalizer, metadata, seed=seed, fit_observation=fit_observation)
 
 
-#: What a shipped policy keeps of a training checkpoint: enough to act, nothing to resume from.
-POLICY_KEYS = ("format", "model", "normalizer", "obs_dim", "act_dim", "config", "skill", "env", "env_steps")
+#: What a shipped policy keeps of each policy of a training checkpoint: enough to act, nothing to
+#: resume from (no optimiser, RNG or env state).
+POLICY_KEYS = ("model", "normalizer", "ppo", "env_steps")
 
 
-def export_policy(path_or_run, out_path, checkpoint="best", results_dir="results"):
-    """Write the slim policy file of a run (weights and observation normaliser; no optimiser,
-    RNG or env state) atomically to ``out_path``; returns its size in bytes. (A multi-skill run's
-    policies: ``edubiped.rl.multiskill.export_skill_policy``.)"""
-    data = load_checkpoint(find_checkpoint(path_or_run, checkpoint, results_dir))
-    atomic_torch_save({key: data[key] for key in POLICY_KEYS if key in data}, out_path)
+def export_policy(path_or_run, out_path, checkpoint="best", results_dir="results", skill=None):
+    """Write the slim policy file of a run, or of a multi-skill run the policy of ``skill`` (its
+    weights and observation normaliser), atomically to ``out_path``; returns its size in bytes."""
+    path = find_checkpoint(path_or_run, checkpoint, results_dir)
+    data = load_checkpoint(path)
+    if holds_skills(data):
+        skills = list(data["config"]["multiskill"]["skills"])
+        if skill not in skills:
+            raise CheckpointError(f"{path} is a multi-skill run: name the skill to export, one of {', '.join(skills)}")
+    elif skill not in (None, data.get("skill")):
+        raise CheckpointError(f"{path} is a run of the {data.get('skill')} skill: export it without a skill")
+    skill = skill or data.get("skill")
+    state = policy_state(data, skill, path)
+    policy = {key: state[key] for key in POLICY_KEYS if key in state}
+    atomic_torch_save({"format": FORMAT, "policies": {skill: policy}, "obs_dim": data["obs_dim"],
+                       "act_dim": data["act_dim"], "config": dict(data["config"], ppo=state["ppo"]), "skill": skill,
+                       "env": data.get("env"), "env_steps": int(state.get("env_steps", data.get("env_steps", 0)))},
+                      out_path)
     return Path(out_path).stat().st_size
 
 

@@ -3,8 +3,8 @@
 A multi-skill run (a configuration with a ``[multiskill]`` table, ``edubiped/configs/multiskill.toml``)
 drives one ``BipedVecEnv`` whose agents each have an active skill, set by a ``ControllerAgent`` with
 the paper's DecisionHeuristic (``edubiped.envs.controller``). With ``policy = "per_skill"`` every skill
-has its own ``SkillPolicy``: actor-critic, optimiser, observation normaliser, return scale and (in the
-env) curriculum. At each step agent k acts with the policy of its active skill σ_k, and the step's
+has its own policy (an ``edubiped.rl.ppo.Learner``): actor-critic, optimiser, observation normaliser,
+return scale and (in the env) curriculum. At each step agent k acts with the policy of its active skill σ_k, and the step's
 transition belongs to that policy alone, so each policy learns only from the steps taken while its
 skill was active. With ``policy = "shared"`` (the paper's first attempt, the baseline) one policy acts
 for every skill; it sees the target speed in its observation, and the reward is switched with the skill.
@@ -32,7 +32,6 @@ the stepCount of one skill to the maximum stepCount"). ``skills_at(multiskill, e
 schedule.
 """
 import math
-import time
 from pathlib import Path
 
 import numpy as np
@@ -41,21 +40,17 @@ import torch
 from curriculum import Curriculum
 from edubiped import config as config_module
 from edubiped.config import ConfigError
-from edubiped.envs.observations import fit_observation
-from edubiped.rl.checkpoints import CheckpointError, atomic_torch_save, find_checkpoint, load_checkpoint_file
+from edubiped.rl.checkpoints import CheckpointError, find_checkpoint, load_policy
 from edubiped.rl.evaluation import run_episodes
 from edubiped.rl.metrics import progress_line
 from edubiped.rl.runs import load_run_config
-from edubiped.rl.ppo import (ActorCritic, RunningObsNormalizer, TrainedPolicy, apply_log_std_schedule,
-                             batched_values, compute_gae, explained_variance, numpy_to_tensors, ppo_update,
-                             scheduled_log_std, tensors_to_numpy)
+from edubiped.rl.ppo import PPOTrainer
 from edubiped.rl.symmetry import symmetry_maps
 from edubiped.envs import BipedVecEnv
 from edubiped.envs.controller import FOOT_EVENTS, ControllerAgent, HeuristicInput
 from edubiped.envs.skills import PER_SKILL_ENV_KEYS, SKILL_TABLE
 from edubiped.rl import checkpoints
 
-FORMAT = "edubiped-multiskill-v1"
 SHARED = "shared"  # the baseline's one policy
 #: [ppo] keys the trainer reads once for the whole run (a round, its returns, its length), so that
 #: ``multiskill.policy_ppo`` cannot set them per policy.
@@ -183,341 +178,118 @@ def assign_start_skills(env, controller, allowed):
 
 
 # ================================================================================================
-# One skill's learner
+# The steering: which skill each agent does and which policy acts for it
 # ================================================================================================
-class SkillPolicy:
-    """One policy's PPO state: actor-critic, Adam, observation normaliser, return scale, counters."""
+class SkillSteering:
+    """What a multi-skill run adds to ``PPOTrainer``'s rollout (``edubiped.rl.ppo.collect_rollout``):
+    after each step the ``ControllerAgent`` may switch agents to another skill (no reset), which may
+    hand them to another policy (``owners``); between rounds the setup's schedule (``skills_at``)
+    moves agents off skills no longer trained. It also keeps a round's skills, switches and per-skill
+    speed errors for the metrics."""
 
-    def __init__(self, name, obs_dim, act_dim, ppo, device="cpu"):
-        self.name, self.ppo, self.device = name, dict(ppo), torch.device(device)
-        self.model = ActorCritic(obs_dim, act_dim, ppo["num_layers"], ppo["hidden_units"], ppo["activation"],
-                                 ppo["init_log_std"]).to(self.device)
-        if scheduled_log_std(ppo, 0) is not None:  # σ follows the schedule: not a trained parameter
-            self.model.log_std.requires_grad_(False)
-        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=ppo["learning_rate"], eps=ppo["adam_eps"])
-        self.normalizer = RunningObsNormalizer(obs_dim, ppo["obs_clip"], ppo["normalize"])
-        self.return_stats = RunningObsNormalizer(1, clip=10.0, enabled=ppo["normalize_reward"])
-        self.env_steps = 0  # steps this policy has learned from
-        self.updates = 0
+    def __init__(self, env, table, seed):
+        self.env, self.table = env, table
+        self.owner_of_skill = policy_of_skill(table)
+        self.controller = make_controller(env, table, seed)
+        self.allowed = skills_at(table, 0)
+        self._begin_round()
 
-    def state_dict(self):
-        return {"model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
-                "normalizer": self.normalizer.state_dict(), "return_stats": self.return_stats.state_dict(),
-                "env_steps": self.env_steps, "updates": self.updates, "ppo": self.ppo}
+    def _begin_round(self):
+        self.skills, self.switches = [], 0
+        self.speed_error = np.zeros((2, len(self.env.skills)))  # Σ |v_x − v̂| and the count, per skill
 
-    def load_state_dict(self, state, weights_only=False):
-        self.model.load_state_dict(state["model"])
-        self.normalizer.load_state_dict(state["normalizer"])
-        if weights_only:
-            return
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.return_stats.load_state_dict(state["return_stats"])
-        self.env_steps, self.updates = int(state["env_steps"]), int(state["updates"])
+    def start(self, seed):
+        """After the env's reset: the agents spread over the first skills of the schedule."""
+        assign_start_skills(self.env, self.controller, self.allowed)
+        return self.observation()
 
+    def observation(self):
+        return np.asarray(self.env.observation(), dtype=np.float32)  # the targets as the controller set them
 
-# ================================================================================================
-# The trainer
-# ================================================================================================
-class MultiSkillTrainer:
-    """Every policy of a multi-skill run, the env, the controller and the counters: all a checkpoint
-    restores (module docstring). ``train_one_update()`` runs one round and returns its metrics row."""
+    def owners(self):
+        """(N,) the policy that acts for each agent: its active skill's."""
+        return self.owner_of_skill[self.env.agent_skill]
 
-    def __init__(self, env, config, seed=0, rollout_threads=None):
-        self.env, self.config, self.rollout_threads = env, config, rollout_threads
-        self.table = check_multiskill(config)
-        self.ppo = dict(config["ppo"])
-        self.num_envs = env.num_envs
-        self.obs_dim = int(env.single_observation_space.shape[0])
-        self.act_dim = int(env.single_action_space.shape[0])
-        torch.manual_seed(seed)
-        np.random.seed(seed)
-        self.generator = torch.Generator().manual_seed(seed)  # action noise and minibatch order, all policies
-        self.names = policy_names(self.table)
-        self.policies = [SkillPolicy(name, self.obs_dim, self.act_dim, skill_ppo(config, name))
-                         for name in self.names]
-        self.owner_of_skill = policy_of_skill(self.table)
-        # Yu et al. 2018's mirror-symmetry loss for the policies whose symmetry_weight > 0 (one set of maps)
-        self.symmetry = symmetry_maps(self.obs_dim, self.act_dim) if any(
-            policy.ppo.get("symmetry_weight", 0.0) > 0.0 for policy in self.policies) else None
-        self.controller = make_controller(env, self.table, seed)
-        env.reset(seed=seed)
-        self.allowed = skills_at(self.table, 0)
-        assign_start_skills(env, self.controller, self.allowed)
-        self.obs = env.observation()
-        self.segment_length = np.zeros(self.num_envs, np.int64)
-        self.discounted_return = np.zeros(self.num_envs)
-        self.env_steps = 0
-        self.updates = 0  # rounds
-        self.best_return = -float("inf")
-        self.interrupted = None
-
-    def done(self):
-        return self.env_steps >= self.ppo["max_steps"]
-
-    def learning_rate(self, policy, env_steps=None):
-        """``policy``'s learning rate after ``env_steps`` (default: the run's so far)."""
-        lr = policy.ppo["learning_rate"]
-        if policy.ppo["learning_rate_schedule"] == "linear":
-            lr *= max(1.0 - (self.env_steps if env_steps is None else env_steps) / self.ppo["max_steps"], 0.0)
-        return lr
-
-    def _schedule(self):
-        """The setup's skills for this round; a change moves agents off the skills no longer trained
-        (between rounds, where every segment ends anyway)."""
-        allowed = skills_at(self.table, self.env_steps)
+    def start_round(self, env_steps):
+        """The setup's skills for the round at ``env_steps``: (policies in play, the observation if a
+        change of schedule moved agents, else None). A change happens between rounds, where every
+        segment ends anyway."""
+        self._begin_round()
+        obs = None
+        allowed = skills_at(self.table, env_steps)
         if allowed != self.allowed:
             self.allowed = allowed
             self.controller.set_allowed(allowed)
             self.controller.move_to_allowed()
-            self.obs = self.env.observation()
-
-    @torch.no_grad()
-    def collect(self, num_steps):
-        """``num_steps`` decisions of every agent, each acting with its active skill's policy. Returns
-        the (T, N) grid: raw observations, the observation after each step as the acting policy saw it
-        (``final_obs`` at a truncation), actions, rewards, the acting policy, termination, segment ends."""
-        env, n, policies = self.env, self.num_envs, self.policies
-        grid = {"obs": torch.zeros(num_steps, n, self.obs_dim), "next_obs": torch.zeros(num_steps, n, self.obs_dim),
-                "actions": torch.zeros(num_steps, n, self.act_dim), "log_probs": torch.zeros(num_steps, n),
-                "rewards": torch.zeros(num_steps, n), "owner": torch.zeros(num_steps, n, dtype=torch.long),
-                "skill": torch.zeros(num_steps, n, dtype=torch.long),
-                "terminated": torch.zeros(num_steps, n, dtype=torch.bool),
-                "segment_ends": torch.zeros(num_steps, n, dtype=torch.bool),
-                "discounted_returns": torch.zeros(num_steps, n, dtype=torch.float64)}
-        episode_returns, episode_lengths, falls, switches = [], [], 0, 0
-        speed_error = np.zeros((2, len(env.skills)))  # Σ |v_x − v̂| and the count, per skill
-        for t in range(num_steps):
-            skill = env.agent_skill.copy()
-            owner = self.owner_of_skill[skill]
-            obs = torch.from_numpy(self.obs)
-            noise = torch.randn((n, self.act_dim), generator=self.generator)
-            actions = torch.zeros(n, self.act_dim)
-            log_probs = torch.zeros(n)
-            for p in np.unique(owner):  # one forward pass per policy in play, never one per agent
-                rows = torch.from_numpy(np.flatnonzero(owner == p))
-                model = policies[p].model
-                mean = model.actor_mean(policies[p].normalizer.normalize(obs[rows]))
-                std = model.log_std.exp()
-                actions[rows] = mean + std * noise[rows]
-                log_probs[rows] = torch.distributions.Normal(mean, std).log_prob(actions[rows]).sum(-1)
-            next_obs, reward, term, trunc, info = env.step(actions.clamp(-1.0, 1.0).numpy())
-            term = np.asarray(term, bool)
-            trunc = np.asarray(trunc, bool) & ~term
-            done = term | trunc
-            seen_next = np.asarray(next_obs, np.float32).copy()  # s_{t+1} as the acting policy sees it
-            if trunc.any():
-                seen_next[trunc] = np.asarray(info["final_obs"], np.float32)[trunc]
-            switched = self.controller.decide(done)  # may hand agents to another skill, no reset
-            handed_over = self.owner_of_skill[env.agent_skill] != owner
-            self.discounted_return = self.discounted_return * self.ppo["gamma"] + np.asarray(reward, np.float64)
-            grid["discounted_returns"][t] = torch.from_numpy(self.discounted_return)
-            self.segment_length += 1
-            ends = done | handed_over | (self.segment_length >= self.ppo["time_horizon"])
-            self.segment_length[ends] = 0
-            self.discounted_return[done | handed_over] = 0.0
-            grid["obs"][t], grid["next_obs"][t] = obs, torch.from_numpy(seen_next)
-            grid["actions"][t], grid["log_probs"][t] = actions, log_probs
-            grid["rewards"][t] = torch.from_numpy(np.asarray(reward, np.float32))
-            grid["owner"][t], grid["skill"][t] = torch.from_numpy(owner), torch.from_numpy(skill)
-            grid["terminated"][t], grid["segment_ends"][t] = torch.from_numpy(term), torch.from_numpy(ends)
-            np.add.at(speed_error[0], skill, np.abs(info["pelvis_velocity"][:, 0] - info["target_velocity"]))
-            np.add.at(speed_error[1], skill, 1.0)
-            if np.any(info.get("_episode", False)):
-                mask = np.asarray(info["_episode"], bool)
-                episode_returns += np.asarray(info["episode"]["r"])[mask].tolist()
-                episode_lengths += np.asarray(info["episode"]["l"])[mask].tolist()
-            falls += int(np.sum(info["fell"]))
-            switches += int(switched.sum())
-            self.obs = env.observation()  # the targets as the controller set them
-        grid["segment_ends"][-1] = True  # the round ends every segment: bootstrap from V(s_T)
-        grid.update(episode_returns=episode_returns, episode_lengths=episode_lengths, falls=falls, switches=switches,
-                    speed_error=speed_error)
-        return grid
-
-    def train_one_update(self):
-        """One round: collect, then every policy with steps in it updates on its own steps."""
-        start = time.perf_counter()
-        self._schedule()
+            obs = self.observation()
         in_play = np.unique(self.owner_of_skill[[self.env.skills.index(name) for name in self.allowed]])
-        for policy in self.policies:  # σ over the run's steps, as the learning rate
-            apply_log_std_schedule([policy.model], {**policy.ppo, "max_steps": self.ppo["max_steps"]}, self.env_steps)
-        num_steps = max(1, math.ceil(self.ppo["buffer_size"] * len(in_play) / self.num_envs))
-        update_threads = torch.get_num_threads()
-        if self.rollout_threads:
-            torch.set_num_threads(min(self.rollout_threads, update_threads))
-        grid = self.collect(num_steps)
-        torch.set_num_threads(update_threads)
-        rollout_seconds = time.perf_counter() - start
-        start = time.perf_counter()
-        advantages, returns, values = self.advantages(grid)
-        # The counters move once every policy has updated (a Ctrl-C before leaves them, and latest.pt,
-        # at the last whole round); the learning rates are those of the steps after this round.
-        env_steps, updates = self.env_steps + num_steps * self.num_envs, self.updates + 1
-        episodes = grid["episode_returns"]
-        row = {"update": updates, "env_steps": env_steps, "episodes": len(episodes),
-               "mean_return": float(np.mean(episodes)) if episodes else float("nan"),
-               "mean_length": float(np.mean(grid["episode_lengths"])) if episodes else float("nan"),
-               "falls": grid["falls"], "switches": grid["switches"], "skills_in_training": len(self.allowed)}
+        return len(in_play), obs
+
+    def after_step(self, done, info):
+        """The controller decides (it may switch agents, no reset): (the observation to act on next,
+        the mask of agents it switched)."""
+        skill = self.env.agent_skill.copy()  # the skills that acted
+        self.skills.append(skill)
+        np.add.at(self.speed_error[0], skill, np.abs(info["pelvis_velocity"][:, 0] - info["target_velocity"]))
+        np.add.at(self.speed_error[1], skill, 1.0)
+        switched = np.asarray(self.controller.decide(done), dtype=bool)
+        self.switches += int(switched.sum())
+        return self.observation(), switched
+
+    def end_round(self, grid):
+        """Adds the round's ``skill`` (T, N), ``switches`` and ``speed_error`` to the rollout's grid."""
+        grid.update(skill=torch.from_numpy(np.stack(self.skills)), switches=self.switches,
+                    speed_error=self.speed_error.copy())
+
+    def round_columns(self, grid):
+        """The metrics row's multi-skill columns: switches, the skills in training, per skill its
+        steps, speed error |v_x − v̂| and mean reward."""
+        row = {"switches": grid["switches"], "skills_in_training": len(self.allowed)}
         for s, name in enumerate(self.env.skills):
             total, count = grid["speed_error"][:, s]
             row[f"{name}/steps"] = int(count)
             row[f"{name}/speed_error"] = total / count if count else float("nan")
             row[f"{name}/mean_reward"] = float(grid["rewards"][grid["skill"] == s].mean()) if count else float("nan")
-        for p, policy in enumerate(self.policies):
-            row.update(self._update_policy(p, policy, grid, advantages, returns, values, env_steps))
-        self.env_steps, self.updates = env_steps, updates
-        update_seconds = time.perf_counter() - start
-        row.update(rollout_seconds=rollout_seconds, update_seconds=update_seconds,
-                   steps_per_second=num_steps * self.num_envs / (rollout_seconds + update_seconds))
         return row
 
-    def advantages(self, grid, update_return_stats=True):
-        """(advantages, value targets, values), each (T, N), of a collected grid: every step valued by
-        the critic of the policy that acted, V_{p_t}(s_t) and V_{p_t}(s_{t+1}), rewards scaled by that
-        policy's return scale, then one ``compute_gae`` (module docstring)."""
-        owner = grid["owner"]
-        values, next_values = torch.zeros_like(grid["rewards"]), torch.zeros_like(grid["rewards"])
-        rewards = grid["rewards"].clone()
-        for p, policy in enumerate(self.policies):
-            mask = owner == p
-            if not mask.any():
-                continue
-            norm = policy.normalizer.normalize
-            values[mask] = batched_values(policy.model, norm(grid["obs"][mask]))
-            next_values[mask] = batched_values(policy.model, norm(grid["next_obs"][mask]))
-            if policy.ppo["normalize_reward"]:  # each policy scales by the std of its own discounted returns
-                if update_return_stats:
-                    policy.return_stats.update(grid["discounted_returns"][mask].reshape(-1, 1))
-                scale = 1.0 / math.sqrt(float(policy.return_stats.var[0]) + 1e-8)
-                rewards[mask] = (rewards[mask] * scale).clamp(-10.0, 10.0)
-        grid["scaled_rewards"], grid["next_values"] = rewards, next_values
-        advantages, returns = compute_gae(rewards, values, next_values, grid["terminated"], grid["segment_ends"],
-                                          self.ppo["gamma"], self.ppo["lambd"])
-        return advantages, returns, values
-
-    def _update_policy(self, p, policy, grid, advantages, returns, values, env_steps):
-        """PPO on the steps policy ``p`` took (only those), then its normaliser; its metrics.
-        ``env_steps``: the run's steps after this round (the learning rate's schedule)."""
-        mask = grid["owner"] == p
-        count = int(mask.sum())
-        prefix = f"{policy.name}/"
-        if count == 0:
-            return {prefix + "learned_steps": 0}
-        lr = self.learning_rate(policy, env_steps)
-        for group in policy.optimizer.param_groups:
-            group["lr"] = lr
-        device = policy.device
-        batch = {"obs": policy.normalizer.normalize(grid["obs"][mask]).to(device),
-                 "actions": grid["actions"][mask].to(device), "log_probs": grid["log_probs"][mask].to(device),
-                 "advantages": advantages[mask].to(device), "returns": returns[mask].to(device),
-                 "values": values[mask].to(device)}
-        ppo = policy.ppo
-        symmetry, weight = {}, ppo.get("symmetry_weight", 0.0)
-        if weight > 0.0:  # mirror the raw observations, then this policy's (frozen) normaliser
-            mirrored = self.symmetry.mirror_observations(grid["obs"][mask])
-            batch["mirrored_obs"] = policy.normalizer.normalize(mirrored).to(device)
-            symmetry = {"symmetry_weight": weight, "action_mirror": self.symmetry.action(device)}
-        policy.model.train()
-        stats = ppo_update(policy.model, policy.optimizer, batch, ppo["num_epoch"], min(ppo["batch_size"], count),
-                           ppo["epsilon"], ppo["beta"], ppo["value_loss_coef"], ppo["max_grad_norm"],
-                           ppo["clip_value_loss"], ppo["normalize_advantage"], self.generator, **symmetry)
-        policy.model.eval()
-        policy.normalizer.update(grid["obs"][mask])
-        policy.env_steps += count
-        policy.updates += 1
-        return {prefix + "learned_steps": count, prefix + "updates": policy.updates, prefix + "learning_rate": lr,
-                prefix + "policy_loss": stats.get("policy_loss", float("nan")),
-                prefix + "value_loss": stats.get("value_loss", float("nan")),
-                prefix + "approx_kl": stats.get("approx_kl", float("nan")),
-                prefix + "explained_variance": explained_variance(values[mask], returns[mask]),
-                prefix + "action_std": float(policy.model.log_std.detach().exp().mean()),
-                prefix + "nan_stopped": stats["nan_stopped"],
-                **({prefix + "symmetry_loss": stats.get("symmetry_loss", float("nan"))} if weight > 0.0 else {})}
-
-    # -- checkpoints: every policy, the env, the controller and the counters ---------------------
     def state_dict(self):
-        return {"format": FORMAT, "policies": {policy.name: policy.state_dict() for policy in self.policies},
-                "controller": numpy_to_tensors(self.controller.state_dict()),
-                "env_state": numpy_to_tensors(self.env.get_state()), "generator": self.generator.get_state(),
-                "torch_rng": torch.get_rng_state(), "last_obs": torch.from_numpy(self.obs.copy()),
-                "segment_length": torch.from_numpy(self.segment_length.copy()),
-                "discounted_return": torch.from_numpy(self.discounted_return.copy()),
-                "allowed": list(self.allowed), "env_steps": self.env_steps, "updates": self.updates,
-                "best_return": self.best_return, "obs_dim": self.obs_dim, "act_dim": self.act_dim,
-                "num_envs": self.num_envs, "skills": list(self.env.skills)}
+        return {"controller": self.controller.state_dict(), "allowed": list(self.allowed)}
 
     def load_state_dict(self, state):
-        missing = sorted(set(self.names) - set(state["policies"]))
-        if missing:
-            raise CheckpointError(f"the checkpoint has no policy for {missing}; it holds {sorted(state['policies'])}")
-        for policy in self.policies:
-            policy.load_state_dict(state["policies"][policy.name])
-        self.controller.load_state_dict(tensors_to_numpy(state["controller"]))
-        if int(state["num_envs"]) == self.num_envs:
-            self.env.set_state(tensors_to_numpy(state["env_state"]))
-            self.obs = state["last_obs"].numpy().copy()
-            self.segment_length = state["segment_length"].numpy().copy()
-            self.discounted_return = state["discounted_return"].numpy().copy()
-        self.generator.set_state(state["generator"])
-        torch.set_rng_state(state["torch_rng"])
+        self.controller.load_state_dict(state["controller"])
         self.allowed = tuple(state["allowed"])
-        self.env_steps, self.updates = int(state["env_steps"]), int(state["updates"])
-        self.best_return = float(state["best_return"])
 
 
-def save_checkpoint(path, trainer, config):
-    atomic_torch_save(dict(trainer.state_dict(), config=config, env="biped"), path)
-
-
-def load_checkpoint(path):
-    """A multi-skill checkpoint (``weights_only``), or CheckpointError in one line."""
-    return load_checkpoint_file(path, FORMAT, "a multi-skill checkpoint")
-
-
-def export_skill_policy(path_or_run, out_path, skill=None, checkpoint="best", results_dir="results"):
-    """``edubiped export-policy``: of a multi-skill run, the policy of ``skill`` in the slim
-    single-policy format of ``checkpoints.export_policy`` (what edubiped/policies/ holds); of a
-    single-skill run (``skill`` None), that run's. Returns the size in bytes; CheckpointError in one
-    line for a missing or unknown skill."""
-    path = find_checkpoint(path_or_run, checkpoint, results_dir)
-    try:
-        run = load_checkpoint(path)
-    except CheckpointError:
-        if skill is not None:
-            raise CheckpointError(f"{path} is a single-skill run: export it without a skill") from None
-        return checkpoints.export_policy(path, out_path)
-    skills = list(run["config"]["multiskill"]["skills"])
-    if skill not in skills:
-        raise CheckpointError(f"{path} is a multi-skill run: name the skill to export, one of {', '.join(skills)}")
-    names = policy_names(run["config"]["multiskill"])
-    policy = run["policies"][names[policy_of_skill(run["config"]["multiskill"])[skills.index(skill)]]]
-    data = {"format": checkpoints.FORMAT, "model": policy["model"], "normalizer": policy["normalizer"],
-            "obs_dim": run["obs_dim"], "act_dim": run["act_dim"], "skill": skill, "env": "biped",
-            "config": dict(run["config"], ppo=policy["ppo"]), "env_steps": int(policy["env_steps"])}
-    atomic_torch_save(data, out_path)
-    return Path(out_path).stat().st_size
+def make_multiskill_trainer(env, config, seed=0, rollout_threads=None):
+    """The ``PPOTrainer`` of a multi-skill run: one policy per skill (or the baseline's one shared
+    policy), each with its ``[ppo]`` table (``skill_ppo``), steered by a ``SkillSteering``; the biped's
+    mirror maps where a policy has ``symmetry_weight`` > 0. Each policy learns only from the steps it
+    took (module docstring)."""
+    table = check_multiskill(config)
+    names = policy_names(table)
+    tables = {name: skill_ppo(config, name) for name in names}
+    obs_dim, act_dim = int(env.single_observation_space.shape[0]), int(env.single_action_space.shape[0])
+    mirror = symmetry_maps(obs_dim, act_dim) if any(t.get("symmetry_weight", 0.0) > 0.0 for t in tables.values()) \
+        else None
+    return PPOTrainer(env, config["ppo"], seed=seed, rollout_threads=rollout_threads, mirror=mirror, policies=tables,
+                      steering=SkillSteering(env, table, seed))
 
 
 def load_skill_policies(path_or_run, checkpoint="latest", results_dir="results", seed=0):
     """{skill: TrainedPolicy} of a multi-skill run (the baseline: the same policy for every skill)."""
     path = find_checkpoint(path_or_run, checkpoint, results_dir)
-    data = load_checkpoint(path)
-    config = data["config"]
-    table = config["multiskill"]
-    loaded = {}
-    for name, state in data["policies"].items():
-        ppo = state["ppo"]
-        model = ActorCritic(int(data["obs_dim"]), int(data["act_dim"]), ppo["num_layers"], ppo["hidden_units"],
-                            ppo["activation"])
-        model.load_state_dict(state["model"])
-        normalizer = RunningObsNormalizer(int(data["obs_dim"]))
-        normalizer.load_state_dict(state["normalizer"])
-        loaded[name] = TrainedPolicy(model, normalizer, {
-            "skill": name, "obs_dim": int(data["obs_dim"]), "act_dim": int(data["act_dim"]),
-            "env_steps": int(data["env_steps"]), "config": config, "env": "biped", "path": str(path)}, seed=seed,
-            fit_observation=fit_observation)
+    data = checkpoints.load_checkpoint(path)
+    if not checkpoints.holds_skills(data):
+        raise CheckpointError(f"{path} is a policy of one skill ({data.get('skill')}), not a multi-skill run")
+    table = data["config"]["multiskill"]
+    loaded = {name: load_policy(path, seed=seed, skill=name) for name in data["policies"]}
     names = policy_names(table)
-    return {skill: loaded[names[p]] for skill, p in zip(table["skills"], policy_of_skill(table))}
+    by_skill = {}
+    for skill, p in zip(table["skills"], policy_of_skill(table)):
+        by_skill[skill] = loaded[names[p]]
+        if by_skill[skill].skill == SHARED:  # the baseline's one policy acts for every skill
+            by_skill[skill].skill = skill
+    return by_skill
 
 
 def initialize_policies(trainer, sources, results_dir="results"):
@@ -532,16 +304,10 @@ def initialize_policies(trainer, sources, results_dir="results"):
             raise ConfigError(f"--initialize-from {text!r}: a multi-skill run takes POLICY=RUN, e.g. "
                               f"walk=results/walk-3M, with POLICY one of {', '.join(trainer.names)}")
         path = find_checkpoint(source, "latest", results_dir)
-        try:
-            data = load_checkpoint(path)  # a multi-skill run's
-        except CheckpointError:
-            data = checkpoints.load_checkpoint(path)  # a single-skill run's, or its one-line error
-        state = data  # a single-skill run's checkpoint holds one policy's model and normaliser
-        if data.get("format") == FORMAT:
-            if name not in data["policies"]:
-                raise CheckpointError(f"{path} holds no {name!r} policy; it holds {sorted(data['policies'])}")
-            state = dict(data["policies"][name], obs_dim=data["obs_dim"])
-        state = checkpoints.add_inputs(state, trainer.obs_dim)  # new inputs (clock, turn) join at zero
+        data = checkpoints.load_checkpoint(path)
+        if checkpoints.holds_skills(data) and name not in data["policies"]:
+            raise CheckpointError(f"{path} holds no {name!r} policy; it holds {sorted(data['policies'])}")
+        state = checkpoints.add_inputs(checkpoints.policy_state(data, name, path), trainer.obs_dim)  # new inputs join at zero
         checkpoints.check_compatible(dict(data, obs_dim=state["obs_dim"]), trainer.obs_dim, trainer.act_dim,
                                      path=str(path))
         policy = trainer.policies[trainer.names.index(name)]
@@ -575,8 +341,8 @@ def trained_commands(policy, skill):
 # The run: what training.train_run, the one training loop, needs of a multi-skill run
 # ================================================================================================
 class MultiSkillRun:
-    """A multi-skill run for ``training.train_run``: the env with every skill, a ``MultiSkillTrainer``,
-    and how its checkpoints (every policy in one file), starting weights (``POLICY=RUN``), curriculum
+    """A multi-skill run for ``training.train_run``: the env with every skill, its ``PPOTrainer``
+    (``make_multiskill_trainer``), and how its checkpoints (every policy in one file), starting weights (``POLICY=RUN``), curriculum
     files (``curriculum_<skill>.csv``) and progress line look. ``rollout_threads``: torch's threads
     while collecting (``runs.apply_threads``)."""
 
@@ -585,7 +351,7 @@ class MultiSkillRun:
         self.config = config
         seed = config["run"]["seed"]
         self.env = make_multiskill_env(config, seed=seed)
-        self.trainer = MultiSkillTrainer(self.env, config, seed=seed, rollout_threads=rollout_threads)
+        self.trainer = make_multiskill_trainer(self.env, config, seed=seed, rollout_threads=rollout_threads)
 
     def curriculum_files(self):
         return {name: f"curriculum_{name}.csv" for name in self.env.curricula}
@@ -595,10 +361,16 @@ class MultiSkillRun:
                 for name, controller in self.env.curricula.items()}
 
     def save(self, path):
-        save_checkpoint(path, self.trainer, self.config)
+        checkpoints.save_checkpoint(path, self.trainer, self.config, "biped")
 
     def restore(self, path):
-        self.trainer.load_state_dict(load_checkpoint(path))
+        data = checkpoints.load_checkpoint(path)
+        if not checkpoints.holds_skills(data):
+            raise CheckpointError(f"{path} is a single-skill run's checkpoint, not this multi-skill run's")
+        try:
+            self.trainer.load_state_dict(data)
+        except ValueError as error:
+            raise CheckpointError(f"{path}: {error}") from None
 
     def start_from(self, sources, results_dir):
         for name, path in initialize_policies(self.trainer, sources or (), results_dir).items():

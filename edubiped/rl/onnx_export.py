@@ -56,10 +56,10 @@ class DeterministicPolicy(nn.Module):
         return self.actor_mean(x).clamp(-1.0, 1.0)
 
 
-def export_onnx(path_or_run, out_path, checkpoint="best", results_dir="results"):
-    """Write the deterministic policy of a run (folder, run id or ``.pt``) to ``out_path`` as ONNX,
-    atomically; returns its size in bytes."""
-    policy = load_policy(path_or_run, checkpoint, results_dir)
+def export_onnx(path_or_run, out_path, checkpoint="best", results_dir="results", skill=None):
+    """Write the deterministic policy of a run (folder, run id or ``.pt``; of a multi-skill run, the
+    policy of ``skill``) to ``out_path`` as ONNX, atomically; returns its size in bytes."""
+    policy = load_policy(path_or_run, checkpoint, results_dir, skill=skill)
     missing = [name for name in NEEDED if importlib.util.find_spec(name) is None]
     if missing:
         raise CheckpointError(f"exporting to ONNX needs {' and '.join(missing)}: pip install -e \".[onnx]\"")

@@ -11,8 +11,8 @@ The algorithm (Schulman et al. 2017, "Proximal Policy Optimization Algorithms"):
    Yu et al. 2018's mirror-symmetry loss: ``symmetry_loss``);
 4. repeat until ``max_steps`` environment steps.
 
-Sections below, in order: observation normaliser → networks → GAE → losses → update → rollout →
-``PPOTrainer`` (ties it all together, plus ``state_dict`` for checkpoints) → ``TrainedPolicy`` (for
+Sections below, in order: observation normaliser → networks → GAE → losses → update → a policy's
+``Learner`` → rollout → ``PPOTrainer`` (ties it all together, plus ``state_dict`` for checkpoints) → ``TrainedPolicy`` (for
 ``evaluate`` and ``play``). Implementation details follow "The 37 implementation details of PPO"
 (Huang et al., ICLR blog track 2022; cited below as "37 details #k") and CleanRL's
 ``ppo_continuous_action.py``, with one deliberate difference: we bootstrap from V(final observation) when
@@ -333,6 +333,62 @@ def explained_variance(predictions, targets):
 
 
 # ================================================================================================
+# One policy's learner: its networks, optimiser, normaliser and return scale
+# ================================================================================================
+
+
+class Learner:
+    """One policy's PPO state: actor-critic, Adam, observation normaliser, return scale, counters.
+
+    A run has one learner per policy: a single-skill run one, a multi-skill run one per skill (or one
+    shared by every skill). ``ppo`` is its resolved ``[ppo]`` table; ``device`` is where its *update*
+    runs, while rollouts always run on a CPU copy (``rollout_model``: small batches are faster on the
+    CPU than over PCIe). ``prefix`` starts its metrics columns ("" alone, ``"walk/"`` beside others).
+    """
+
+    def __init__(self, name, obs_dim, act_dim, ppo, device="cpu", prefix=""):
+        self.name, self.ppo, self.device, self.prefix = name, dict(ppo), torch.device(device), prefix
+        self.model = ActorCritic(obs_dim, act_dim, ppo["num_layers"], ppo["hidden_units"], ppo["activation"],
+                                 ppo["init_log_std"]).to(self.device)
+        if scheduled_log_std(ppo, 0) is not None:  # σ follows the schedule: not a trained parameter
+            self.model.log_std.requires_grad_(False)
+        self.rollout_model = self.model if self.device.type == "cpu" else copy.deepcopy(self.model).cpu()
+        # Adam eps 1e-5 instead of 1e-8 (37 details #3, as in the OpenAI baselines)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=ppo["learning_rate"], eps=ppo["adam_eps"])
+        self.normalizer = RunningObsNormalizer(obs_dim, ppo["obs_clip"], ppo["normalize"])
+        self.return_stats = RunningObsNormalizer(1, clip=10.0, enabled=ppo["normalize_reward"])
+        self.env_steps = 0  # steps this policy has learned from
+        self.updates = 0
+
+    def learning_rate(self, env_steps, max_steps):
+        """Linear decay to 0 over the run's ``max_steps`` (37 details #4), or constant."""
+        lr = self.ppo["learning_rate"]
+        if self.ppo["learning_rate_schedule"] == "linear":
+            lr *= max(1.0 - env_steps / max_steps, 0.0)
+        return lr
+
+    def sync_rollout_model(self):
+        if self.rollout_model is not self.model:
+            self.rollout_model.load_state_dict({k: v.cpu() for k, v in self.model.state_dict().items()})
+
+    def state_dict(self):
+        return {"model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
+                "normalizer": self.normalizer.state_dict(), "return_stats": self.return_stats.state_dict(),
+                "env_steps": self.env_steps, "updates": self.updates, "ppo": self.ppo}
+
+    def load_state_dict(self, state, weights_only=False):
+        """Restore a policy; ``weights_only`` restores its weights and normaliser, not its optimiser."""
+        self.model.load_state_dict(state["model"])
+        self.sync_rollout_model()
+        self.normalizer.load_state_dict(state["normalizer"])
+        if weights_only:
+            return
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.return_stats.load_state_dict(state["return_stats"])
+        self.env_steps, self.updates = int(state["env_steps"]), int(state["updates"])
+
+
+# ================================================================================================
 # Rollout
 # ================================================================================================
 
@@ -345,70 +401,113 @@ def batched_values(model, obs, chunk=8192):
 
 class RolloutState:
     """What carries over from one rollout to the next: the last raw observation, per-agent
-    time-horizon counters, and the env's running episode returns we report."""
+    time-horizon counters, the running discounted returns (for reward scaling) and, per agent, the
+    policy that acts for it (``owner``: all 0 with one policy)."""
 
     def __init__(self, obs, num_envs):
         self.obs = obs  # np.float32 (N, obs_dim), raw (un-normalised)
         self.segment_length = np.zeros(num_envs, dtype=np.int64)
         self.discounted_return = np.zeros(num_envs, dtype=np.float64)  # for reward scaling
+        self.owner = np.zeros(num_envs, dtype=np.int64)
 
 
 @torch.no_grad()
-def collect_rollout(env, model, normalizer, state, num_steps, time_horizon, generator, gamma=0.995):
-    """Run the policy for ``num_steps`` steps in every agent of ``env``; return a dict of tensors.
+def collect_rollout(env, policies, state, num_steps, time_horizon, generator, gamma=0.995, steering=None):
+    """Run ``num_steps`` steps in every agent of ``env``, agent k acting with ``policies[owner_k]``
+    (``state.owner``); return the (T, N) grid as a dict of tensors.
 
-    Rollouts are on the CPU in float32 under ``no_grad``; only the actor runs per step (the critic is
-    evaluated afterwards in one batched pass). Actions are sampled from N(μ, σ²) and *stored unclipped*
-    (their log-probability must match the sample), but clipped to the action space [−1, 1] before
+    Rollouts are on the CPU in float32 under ``no_grad``; only the actors run per step, one forward pass
+    per policy in play (never one per agent), and each critic afterwards in one batched pass over the
+    steps its policy took. Actions are sampled from N(μ, σ²) and *stored unclipped* (their
+    log-probability must match the sample), but clipped to the action space [−1, 1] before
     ``env.step`` (37 details, continuous #3).
 
     ``time_horizon``: a per-agent segment is cut after this many steps (ML-Agents' time_horizon) and
     bootstrapped like a truncation; counters continue across rollouts and reset at episode ends.
 
+    ``steering`` (optional) may, after each step, change what agents are asked to do and hand them to
+    another policy, without a reset (a multi-skill run's controller, ``edubiped.rl.multiskill``):
+    ``steering.after_step(done, info)`` returns the observation to act on next and the mask of agents
+    whose observation it changed; ``steering.owners()`` the policy of each agent. A hand-over ends the
+    segment of the policy left as a truncation: its V(s_{t+1}) is its own value of the state it left,
+    as it saw it. Wherever V(s_{t+1}) is not the value of the next stored observation by the same
+    policy (a truncation's ``info["final_obs"]``, a changed or handed-over agent), the observation is
+    kept in ``bootstrap_obs`` (flat index t·N + k in ``bootstrap_index``).
+
     ``discounted_returns`` (returned, shape (T, N)) is the running G_t = r_t + γ G_{t−1}, reset at
-    episode ends: its standard deviation is what reward scaling divides by (37 details, continuous #6).
+    episode ends and hand-overs: its standard deviation is what reward scaling divides by (37 details,
+    continuous #6).
     """
     N = env.num_envs
     obs_dim = state.obs.shape[1]
-    act_dim = model.log_std.shape[0]
+    act_dim = policies[0].rollout_model.log_std.shape[0]
     raw_obs = torch.zeros(num_steps, N, obs_dim)
     means = torch.zeros(num_steps, N, act_dim)
     actions = torch.zeros(num_steps, N, act_dim)
     rewards = torch.zeros(num_steps, N)
+    owners = torch.zeros(num_steps, N, dtype=torch.long)
     terminated = torch.zeros(num_steps, N, dtype=torch.bool)
     segment_ends = torch.zeros(num_steps, N, dtype=torch.bool)
     discounted_returns = np.zeros((num_steps, N))
-    truncated_final_obs, truncated_index = [], []  # (obs of ended episode, flat index t*N + i)
-    std = model.log_std.exp()
+    forward_velocity = np.zeros((num_steps, N))
+    bootstrap_obs, bootstrap_index = [], []  # V(s_{t+1}) of these, by the policy that acted at t
+    stds = [policy.rollout_model.log_std.exp() for policy in policies]
     term_sums, episode_returns, episode_lengths = {}, [], []
     falls = 0
-    speeds = []
 
     for t in range(num_steps):
         obs = torch.from_numpy(state.obs)
         raw_obs[t] = obs
-        mean = model.actor_mean(normalizer.normalize(obs))
-        action = mean + std * torch.randn(mean.shape, generator=generator)
+        owner = state.owner.copy()
+        owners[t] = torch.from_numpy(owner)
+        noise = torch.randn((N, act_dim), generator=generator)
+        in_play = np.unique(owner)
+        if len(in_play) == 1:  # every agent with one policy: one pass, no gathers
+            policy = policies[in_play[0]]
+            mean = policy.rollout_model.actor_mean(policy.normalizer.normalize(obs))
+            action = mean + stds[in_play[0]] * noise
+        else:
+            mean, action = torch.zeros(N, act_dim), torch.zeros(N, act_dim)
+            for p in in_play:
+                rows = torch.from_numpy(np.flatnonzero(owner == p))
+                policy = policies[p]
+                mean[rows] = policy.rollout_model.actor_mean(policy.normalizer.normalize(obs[rows]))
+                action[rows] = mean[rows] + stds[p] * noise[rows]
         means[t] = mean
         actions[t] = action
         next_obs, reward, term, trunc, info = env.step(action.clamp(-1.0, 1.0).numpy())
         rewards[t] = torch.from_numpy(np.asarray(reward, dtype=np.float32))
         term = np.asarray(term, dtype=bool)
         trunc = np.asarray(trunc, dtype=bool) & ~term
+        done = term | trunc
         terminated[t] = torch.from_numpy(term)
+        next_obs = np.asarray(next_obs, dtype=np.float32)
+        changed = handed_over = np.zeros(N, dtype=bool)
+        if steering is not None:  # new commands or skills, maybe another policy: no reset
+            state.obs, changed = steering.after_step(done, info)
+            state.owner = steering.owners()
+            handed_over = state.owner != owner
+        else:
+            state.obs = next_obs
         state.discounted_return = state.discounted_return * gamma + np.asarray(reward, dtype=np.float64)
         discounted_returns[t] = state.discounted_return
-        state.discounted_return[term | trunc] = 0.0
+        state.discounted_return[done | handed_over] = 0.0
 
         state.segment_length += 1
         horizon_cut = state.segment_length >= time_horizon
-        ended = term | trunc | horizon_cut
+        ended = done | handed_over | horizon_cut
         segment_ends[t] = torch.from_numpy(ended)
         state.segment_length[ended] = 0
-        if trunc.any():  # bootstrap truncated episodes from V(final_obs), not from the reset obs
-            rows = np.flatnonzero(trunc)
-            truncated_final_obs.append(np.asarray(info["final_obs"])[rows].astype(np.float32))
-            truncated_index.append(t * N + rows)
+        # bootstrap truncated episodes from V(final_obs), not from the reset obs; changed agents from
+        # s_{t+1} as the policy that acted saw it
+        bootstrap = trunc | ((changed | handed_over) & ~term)
+        if bootstrap.any():
+            rows = np.flatnonzero(bootstrap)
+            seen = next_obs[rows]
+            if trunc.any():
+                seen = np.where(trunc[rows, None], np.asarray(info["final_obs"], dtype=np.float32)[rows], seen)
+            bootstrap_obs.append(seen)
+            bootstrap_index.append(t * N + rows)
 
         for name, value in info.get("reward_terms", {}).items():
             term_sums[name] = term_sums.get(name, 0.0) + float(np.sum(value))
@@ -419,32 +518,124 @@ def collect_rollout(env, model, normalizer, state, num_steps, time_horizon, gene
         if "fell" in info:
             falls += int(np.sum(info["fell"]))
         if "pelvis_velocity" in info:
-            speeds.append(float(np.mean(np.asarray(info["pelvis_velocity"])[:, 0])))
-        state.obs = np.asarray(next_obs, dtype=np.float32)
+            forward_velocity[t] = np.asarray(info["pelvis_velocity"])[:, 0]
 
     segment_ends[-1] = True  # the rollout ends every segment: bootstrap from V(s_T)
-    obs = normalizer.normalize(raw_obs.reshape(-1, obs_dim))
-    log_probs = torch.distributions.Normal(means, std).log_prob(actions).sum(-1)
-    # One critic pass over: all stored observations, the observation after the last step, and the
-    # final observations of truncated episodes.
-    extra = [torch.from_numpy(state.obs)] + [torch.from_numpy(o) for o in truncated_final_obs]
-    all_values = batched_values(model, torch.cat([obs, normalizer.normalize(torch.cat(extra))]))
-    values = all_values[: num_steps * N].reshape(num_steps, N)
-    last_values = all_values[num_steps * N: num_steps * N + N]
-    next_values = torch.cat([values[1:], last_values[None]], 0)  # V(s_{t+1}) within the segment
-    if truncated_index:
-        flat = next_values.reshape(-1)  # a view: writes land in next_values
-        flat[torch.from_numpy(np.concatenate(truncated_index))] = all_values[num_steps * N + N:]
+    grid = {"raw_obs": raw_obs, "actions": actions, "rewards": rewards, "owner": owners,
+            "terminated": terminated, "segment_ends": segment_ends,
+            "bootstrap_obs": torch.from_numpy(np.concatenate(bootstrap_obs)) if bootstrap_obs else raw_obs.new_zeros(0, obs_dim),
+            "bootstrap_index": torch.from_numpy(np.concatenate(bootstrap_index)) if bootstrap_index else torch.zeros(0, dtype=torch.long),
+            "last_obs": torch.from_numpy(state.obs.copy()), "last_owner": torch.from_numpy(owners[-1].numpy().copy()),
+            "discounted_returns": torch.from_numpy(discounted_returns)}
+    grid["log_probs"], grid["values"], grid["next_values"] = values_of_rollout(policies, grid, means, stds)
     count = num_steps * N
-    return {
-        "raw_obs": raw_obs, "obs": obs.reshape(num_steps, N, obs_dim), "actions": actions,
-        "log_probs": log_probs, "rewards": rewards, "values": values, "next_values": next_values,
-        "terminated": terminated, "segment_ends": segment_ends,
+    has_speed = "pelvis_velocity" in info
+    grid.update({
         "reward_terms": {name: total / count for name, total in term_sums.items()},
-        "episode_returns": episode_returns, "episode_lengths": episode_lengths,
-        "discounted_returns": torch.from_numpy(discounted_returns),
-        "falls": falls, "mean_forward_speed": float(np.mean(speeds)) if speeds else float("nan"),
-    }
+        "episode_returns": episode_returns, "episode_lengths": episode_lengths, "falls": falls,
+        "forward_velocity": forward_velocity if has_speed else None,
+        "mean_forward_speed": float(np.mean(forward_velocity.mean(axis=1))) if has_speed else float("nan"),
+    })
+    return grid
+
+
+def values_of_rollout(policies, grid, means, stds):
+    """log π(a_t|s_t), V(s_t) and V(s_{t+1}) of a rollout's (T, N) grid, each step by the policy that
+    acted: one critic pass per policy over its steps, the observation after the last step and its
+    ``bootstrap_obs``. V(s_{t+1}) within a segment is the value of the next stored observation."""
+    raw_obs, actions, owner = grid["raw_obs"], grid["actions"], grid["owner"]
+    T, N, obs_dim = raw_obs.shape
+    flat_obs, flat_owner = raw_obs.reshape(T * N, obs_dim), owner.reshape(-1)
+    log_probs, values, last_values = torch.zeros(T, N), torch.zeros(T * N), torch.zeros(N)
+    boot_owner = flat_owner[grid["bootstrap_index"]]
+    boot_values = torch.zeros(len(grid["bootstrap_index"]))
+    single = bool(torch.all(flat_owner == flat_owner[0])) and bool(torch.all(grid["last_owner"] == flat_owner[0]))
+    for p, policy in enumerate(policies):
+        if single:  # every step by one policy: whole tensors, in the order of the grid
+            if p != int(flat_owner[0]):
+                continue
+            rows, last, boot = slice(None), slice(None), slice(None)
+            log_probs = torch.distributions.Normal(means, stds[p]).log_prob(actions).sum(-1)
+        else:
+            rows, last, boot = flat_owner == p, grid["last_owner"] == p, boot_owner == p
+            if not (rows.any() or last.any()):
+                continue
+            step_rows = owner == p
+            log_probs[step_rows] = torch.distributions.Normal(means[step_rows], stds[p]).log_prob(
+                actions[step_rows]).sum(-1)
+        norm = policy.normalizer.normalize
+        stored = norm(flat_obs[rows])
+        extra = norm(torch.cat([grid["last_obs"][last], grid["bootstrap_obs"][boot]]))
+        out = batched_values(policy.rollout_model, torch.cat([stored, extra]))
+        n_rows, n_last = stored.shape[0], extra.shape[0] - grid["bootstrap_obs"][boot].shape[0]
+        values[rows], last_values[last] = out[:n_rows], out[n_rows: n_rows + n_last]
+        boot_values[boot] = out[n_rows + n_last:]
+    values = values.reshape(T, N)
+    next_values = torch.cat([values[1:], last_values[None]], 0)  # V(s_{t+1}) within the segment
+    next_values.reshape(-1)[grid["bootstrap_index"]] = boot_values  # a view: writes land in next_values
+    return log_probs, values, next_values
+
+
+def scaled_rewards(policies, grid):
+    """The rewards of a rollout, each scaled (never shifted) by the std of its policy's discounted
+    return, merged with this rollout's (``normalize_reward``), so value targets are O(1) whatever the
+    reward scale and the clipped value and gradient steps make sense; clipped to ±10."""
+    rewards, owner = grid["rewards"].clone(), grid["owner"]
+    first = int(owner.reshape(-1)[0])
+    single = bool(torch.all(owner == first))  # one policy: the whole grid, in one piece
+    for p, policy in enumerate(policies):
+        mask = (slice(None) if p == first else None) if single else owner == p
+        if not policy.ppo["normalize_reward"] or mask is None or not rewards[mask].numel():
+            continue
+        policy.return_stats.update(grid["discounted_returns"][mask].reshape(-1, 1))
+        scale = 1.0 / math.sqrt(float(policy.return_stats.var[0]) + 1e-8)
+        rewards[mask] = (rewards[mask] * scale).clamp(-10.0, 10.0)
+    return rewards
+
+
+def update_policy(policy, grid, p, advantages, returns, learning_rate, generator, mirror=None):
+    """PPO on the steps policy ``p`` took in a rollout (only those), then its normaliser merges their
+    observations (its statistics were frozen until now: every transition of one update is seen through
+    the same lens). Returns its metrics columns (``policy.prefix`` + name).
+    ``mirror``: the env's mirror maps, for a policy with ``symmetry_weight`` > 0."""
+    T, N, obs_dim = grid["raw_obs"].shape
+    flat_owner = grid["owner"].reshape(-1)
+    rows = slice(None) if bool(torch.all(flat_owner == p)) else flat_owner == p
+    flat = lambda x: x.reshape(T * N, *x.shape[2:])[rows]
+    raw_obs = flat(grid["raw_obs"])
+    count = raw_obs.shape[0]
+    if count == 0:  # not in play this round
+        return {policy.prefix + "learned_steps": 0} if policy.prefix else {}
+    for group in policy.optimizer.param_groups:
+        group["lr"] = learning_rate
+    ppo, device = policy.ppo, policy.device
+    to = lambda x: x.to(device)
+    batch = {"obs": to(policy.normalizer.normalize(raw_obs)), "actions": to(flat(grid["actions"])),
+             "log_probs": to(flat(grid["log_probs"])), "advantages": to(flat(advantages)),
+             "returns": to(flat(returns)), "values": to(flat(grid["values"]))}
+    symmetry, weight = {}, float(ppo.get("symmetry_weight", 0.0))
+    if weight > 0.0:  # mirror the raw observations, then the same (frozen) normaliser
+        batch["mirrored_obs"] = to(policy.normalizer.normalize(mirror.mirror_observations(raw_obs)))
+        symmetry = {"symmetry_weight": weight, "action_mirror": mirror.action(device)}
+    policy.model.train()
+    stats = ppo_update(policy.model, policy.optimizer, batch, ppo["num_epoch"], min(ppo["batch_size"], count),
+                       ppo["epsilon"], ppo["beta"], ppo["value_loss_coef"], ppo["max_grad_norm"],
+                       ppo["clip_value_loss"], ppo["normalize_advantage"], generator, **symmetry)
+    policy.model.eval()
+    policy.sync_rollout_model()
+    policy.normalizer.update(raw_obs)  # for the next rollout
+    policy.env_steps += count
+    policy.updates += 1
+    columns = {"learning_rate": learning_rate}
+    for name in ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "grad_norm"):
+        columns[name] = stats.get(name, float("nan"))
+    columns.update(explained_variance=explained_variance(flat(grid["values"]), flat(returns)),
+                   action_std=float(policy.model.log_std.detach().exp().mean()), nan_stopped=stats["nan_stopped"])
+    if weight > 0.0:  # a column only in runs that use the term
+        columns["symmetry_loss"] = stats.get("symmetry_loss", float("nan"))
+    if policy.prefix:  # beside other policies: how much it learned from
+        columns.update(learned_steps=count, updates=policy.updates)
+    return {policy.prefix + name: value for name, value in columns.items()}
 
 
 # ================================================================================================
@@ -453,153 +644,142 @@ def collect_rollout(env, model, normalizer, state, num_steps, time_horizon, gene
 
 
 class PPOTrainer:
-    """Owns the env, the model, the optimiser, the normaliser, the RNG and the step counters.
+    """Owns the env, the policies' learners, the RNG, the rollout state and the step counters: a run
+    of one policy, or of several (``policies``: {name: its [ppo] table}; then ``steering`` says which
+    acts for each agent, ``edubiped.rl.multiskill``). ``ppo`` is the resolved ``[ppo]`` table; its
+    ``gamma``, ``lambd``, ``buffer_size``, ``time_horizon`` and ``max_steps`` are the run's, one for
+    every policy. A round collects ``buffer_size`` env steps per policy in play, then each of them
+    updates on its own steps.
 
-    ``ppo`` is the resolved ``[ppo]`` config table. ``device`` is where the *update* runs; rollouts
-    always run on a CPU copy of the model (small batches are faster on the CPU than over PCIe).
+    ``mirror``: the env's mirror maps for Yu et al. 2018's mirror-symmetry loss (``symmetry_weight``
+    > 0): ``mirror_observations(raw_obs)`` and ``action(device)`` -> (perm, sign) of Ψa (the biped's:
+    ``edubiped.rl.symmetry.symmetry_maps``). PPO itself knows no env.
     """
 
-    def __init__(self, env, ppo, seed=0, device="cpu", rollout_threads=None, mirror=None):
+    def __init__(self, env, ppo, seed=0, device="cpu", rollout_threads=None, mirror=None, policies=None,
+                 steering=None):
         self.env = env
         # Rollout matrices are tiny (N × 512): a second thread helps little and competes with the env.
         self.rollout_threads = rollout_threads
         self.ppo = dict(ppo)
-        self.device = torch.device(device)
         self.obs_dim = int(env.single_observation_space.shape[0])
         self.act_dim = int(env.single_action_space.shape[0])
         self.num_envs = int(env.num_envs)
-        # T steps per agent per rollout; the effective buffer is T·N (≤ buffer_size)
+        # T steps per agent per round and policy in play; the effective buffer is T·N (≤ buffer_size)
         self.steps_per_agent = max(1, ppo["buffer_size"] // self.num_envs)
         self.steps_per_update = self.steps_per_agent * self.num_envs
 
         torch.manual_seed(seed)  # network initialisation
         np.random.seed(seed)  # in case an env or user code draws from numpy's global RNG
         self.generator = torch.Generator().manual_seed(seed)  # action noise and minibatch order
-        self.model = ActorCritic(self.obs_dim, self.act_dim, ppo["num_layers"], ppo["hidden_units"],
-                                 ppo["activation"], ppo["init_log_std"]).to(self.device)
-        if scheduled_log_std(ppo, 0) is not None:  # σ follows the schedule: not a trained parameter
-            self.model.log_std.requires_grad_(False)
-        self.rollout_model = self.model if self.device.type == "cpu" else copy.deepcopy(self.model).cpu()
-        # Adam eps 1e-5 instead of 1e-8 (37 details #3, as in the OpenAI baselines)
-        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=ppo["learning_rate"], eps=ppo["adam_eps"])
-        self.normalizer = RunningObsNormalizer(self.obs_dim, ppo["obs_clip"], ppo["normalize"])
-        self.return_stats = RunningObsNormalizer(1, clip=10.0, enabled=ppo["normalize_reward"])
-        # The mirror-symmetry loss (Yu et al. 2018), off by default, needs the env's mirror maps, handed
-        # in as ``mirror``: ``mirror_observations(raw_obs)`` and ``action(device)`` -> (perm, sign) of Ψa
-        # (the biped's: ``edubiped.rl.symmetry.symmetry_maps``).
-        self.symmetry_weight = float(ppo.get("symmetry_weight", 0.0))
-        if self.symmetry_weight > 0.0 and mirror is None:
+        tables = policies or {"policy": ppo}
+        self.names = tuple(tables)
+        self.policies = [Learner(name, self.obs_dim, self.act_dim, table, device,
+                                 prefix=f"{name}/" if steering is not None else "") for name, table in tables.items()]
+        if mirror is None and any(p.ppo.get("symmetry_weight", 0.0) > 0.0 for p in self.policies):
             raise ValueError("ppo.symmetry_weight > 0 needs the env's mirror maps: PPOTrainer(..., mirror=...)")
-        self.symmetry = mirror if self.symmetry_weight > 0.0 else None
+        self.symmetry = mirror if any(p.ppo.get("symmetry_weight", 0.0) > 0.0 for p in self.policies) else None
+        self.steering = steering
         obs, _ = env.reset(seed=seed)
         self.state = RolloutState(np.asarray(obs, dtype=np.float32), self.num_envs)
+        if steering is not None:
+            self.state.obs = steering.start(seed)
+            self.state.owner = steering.owners()
         self.env_steps = 0
         self.updates = 0
         self.best_return = -float("inf")
+        self.interrupted = None
 
-    def learning_rate(self):
-        """Linear decay to 0 over ``max_steps`` (37 details #4), or constant."""
-        lr = self.ppo["learning_rate"]
-        if self.ppo["learning_rate_schedule"] == "linear":
-            lr *= max(1.0 - self.env_steps / self.ppo["max_steps"], 0.0)
-        return lr
+    @property
+    def model(self):
+        """The actor-critic of a run with one policy."""
+        if len(self.policies) != 1:
+            raise AttributeError(f"this run has {len(self.policies)} policies: trainer.policies[i].model")
+        return self.policies[0].model
+
+    def learning_rate(self, policy=None):
+        """A policy's (the first's by default) learning rate for the round after ``env_steps``."""
+        return (policy or self.policies[0]).learning_rate(self.env_steps, self.ppo["max_steps"])
 
     def done(self):
         return self.env_steps >= self.ppo["max_steps"]
 
+    def collect(self, num_steps):
+        """``num_steps`` steps of every agent (``collect_rollout``), with what the steering kept of them."""
+        grid = collect_rollout(self.env, self.policies, self.state, num_steps, self.ppo["time_horizon"],
+                               self.generator, self.ppo["gamma"], self.steering)
+        if self.steering is not None:
+            self.steering.end_round(grid)
+        return grid
+
     def train_one_update(self):
-        """One rollout and one PPO update; returns the metrics row (a dict of numbers)."""
+        """One round: a rollout, then every policy with steps in it updates on its own steps; returns
+        the metrics row (a dict of numbers). The counters move once every policy has updated (a Ctrl-C
+        before leaves them, and latest.pt, at the last whole round)."""
         ppo = self.ppo
         start = time.perf_counter()
-        self.rollout_model.eval()
-        apply_log_std_schedule({self.model, self.rollout_model}, ppo, self.env_steps)
+        in_play = 1
+        if self.steering is not None:  # the skills of this round (the setup's schedule)
+            in_play, obs = self.steering.start_round(self.env_steps)
+            if obs is not None:
+                self.state.obs = obs
+            self.state.owner = self.steering.owners()
+        for policy in self.policies:  # σ over the run's steps, as the learning rate
+            policy.rollout_model.eval()
+            apply_log_std_schedule({policy.model, policy.rollout_model}, {**policy.ppo, "max_steps": ppo["max_steps"]},
+                                   self.env_steps)
+        num_steps = max(1, ppo["buffer_size"] * in_play // self.num_envs)
         update_threads = torch.get_num_threads()
         if self.rollout_threads:
             torch.set_num_threads(min(self.rollout_threads, update_threads))
-        rollout = collect_rollout(self.env, self.rollout_model, self.normalizer, self.state,
-                                  self.steps_per_agent, ppo["time_horizon"], self.generator, ppo["gamma"])
+        grid = self.collect(num_steps)
         torch.set_num_threads(update_threads)
-        rewards = rollout["rewards"]
-        if ppo["normalize_reward"]:
-            # Scale (never shift) rewards by the std of the discounted return, so value targets are
-            # O(1) whatever the reward scale; the clipped value/gradient steps then make sense.
-            self.return_stats.update(rollout["discounted_returns"].reshape(-1, 1))
-            scale = 1.0 / math.sqrt(float(self.return_stats.var[0]) + 1e-8)
-            rewards = (rewards * scale).clamp(-10.0, 10.0)
-        advantages, returns = compute_gae(rewards, rollout["values"], rollout["next_values"],
-                                          rollout["terminated"], rollout["segment_ends"],
-                                          ppo["gamma"], ppo["lambd"])
+        grid["scaled_rewards"] = scaled_rewards(self.policies, grid)
+        advantages, returns = compute_gae(grid["scaled_rewards"], grid["values"], grid["next_values"],
+                                          grid["terminated"], grid["segment_ends"], ppo["gamma"], ppo["lambd"])
         rollout_seconds = time.perf_counter() - start
 
         start = time.perf_counter()
-        lr = self.learning_rate()
-        for group in self.optimizer.param_groups:
-            group["lr"] = lr
-        to = lambda x: x.reshape(self.steps_per_update, *x.shape[2:]).to(self.device)  # flatten (T, N)
-        batch = {"obs": to(rollout["obs"]), "actions": to(rollout["actions"]),
-                 "log_probs": to(rollout["log_probs"]), "advantages": to(advantages),
-                 "returns": to(returns), "values": to(rollout["values"])}
-        symmetry = {}
-        if self.symmetry is not None:  # mirror the raw observations, then the same (frozen) normaliser
-            batch["mirrored_obs"] = to(self.normalizer.normalize(self.symmetry.mirror_observations(rollout["raw_obs"])))
-            symmetry = {"symmetry_weight": self.symmetry_weight, "action_mirror": self.symmetry.action(self.device)}
-        self.model.train()
-        stats = ppo_update(self.model, self.optimizer, batch, ppo["num_epoch"], ppo["batch_size"],
-                           ppo["epsilon"], ppo["beta"], ppo["value_loss_coef"], ppo["max_grad_norm"],
-                           ppo["clip_value_loss"], ppo["normalize_advantage"], self.generator, **symmetry)
-        if self.rollout_model is not self.model:
-            self.rollout_model.load_state_dict({k: v.cpu() for k, v in self.model.state_dict().items()})
-        self.normalizer.update(rollout["raw_obs"])  # for the next rollout (stats frozen until now)
+        columns = {}
+        for p, policy in enumerate(self.policies):
+            columns.update(update_policy(policy, grid, p, advantages, returns, self.learning_rate(policy),
+                                         self.generator, self.symmetry))
         update_seconds = time.perf_counter() - start
 
-        self.env_steps += self.steps_per_update
+        steps = num_steps * self.num_envs
+        self.env_steps += steps
         self.updates += 1
-        episodes = rollout["episode_returns"]
+        episodes = grid["episode_returns"]
         row = {
             "update": self.updates,
             "env_steps": self.env_steps,
             "episodes": len(episodes),
             "mean_return": float(np.mean(episodes)) if episodes else float("nan"),
-            "mean_length": float(np.mean(rollout["episode_lengths"])) if episodes else float("nan"),
-            "falls": rollout["falls"],
-            "mean_forward_speed": rollout["mean_forward_speed"],
-            "mean_reward": float(rollout["rewards"].mean()),
-            "learning_rate": lr,
-            "policy_loss": stats.get("policy_loss", float("nan")),
-            "value_loss": stats.get("value_loss", float("nan")),
-            "entropy": stats.get("entropy", float("nan")),
-            "approx_kl": stats.get("approx_kl", float("nan")),
-            "clip_fraction": stats.get("clip_fraction", float("nan")),
-            "grad_norm": stats.get("grad_norm", float("nan")),
-            "explained_variance": explained_variance(rollout["values"].reshape(-1), returns.reshape(-1)),
-            "action_std": float(self.model.log_std.detach().exp().mean()),
-            "nan_stopped": stats["nan_stopped"],
-            "rollout_seconds": rollout_seconds,
-            "update_seconds": update_seconds,
-            "steps_per_second": self.steps_per_update / (rollout_seconds + update_seconds),
+            "mean_length": float(np.mean(grid["episode_lengths"])) if episodes else float("nan"),
+            "falls": grid["falls"],
+            "mean_forward_speed": grid["mean_forward_speed"],
+            "mean_reward": float(grid["rewards"].mean()),
         }
-        if self.symmetry is not None:  # a column only in runs that use the term
-            row["symmetry_loss"] = stats.get("symmetry_loss", float("nan"))
-        for name, value in rollout["reward_terms"].items():
+        if self.steering is not None:
+            row.update(self.steering.round_columns(grid))
+        row.update(columns)
+        row.update(rollout_seconds=rollout_seconds, update_seconds=update_seconds,
+                   steps_per_second=steps / (rollout_seconds + update_seconds))
+        for name, value in grid["reward_terms"].items():
             row[f"reward/{name}"] = value
         return row
 
     # -- checkpoint state: plain Python types and tensors only (loadable with weights_only=True) --
     def state_dict(self):
-        env_state = None
-        if hasattr(self.env, "get_state"):
-            env_state = numpy_to_tensors(self.env.get_state())
         return {
-            "model": self.model.state_dict(),
-            "optimizer": self.optimizer.state_dict(),
-            "normalizer": self.normalizer.state_dict(),
-            "return_stats": self.return_stats.state_dict(),
-            "discounted_return": torch.from_numpy(self.state.discounted_return.copy()),
+            "policies": {policy.name: policy.state_dict() for policy in self.policies},
+            "steering": numpy_to_tensors(self.steering.state_dict()) if self.steering is not None else None,
+            "env_state": numpy_to_tensors(self.env.get_state()) if hasattr(self.env, "get_state") else None,
             "generator": self.generator.get_state(),
             "torch_rng": torch.get_rng_state(),
-            "env_state": env_state,
             "last_obs": torch.from_numpy(self.state.obs.copy()),
             "segment_length": torch.from_numpy(self.state.segment_length.copy()),
+            "discounted_return": torch.from_numpy(self.state.discounted_return.copy()),
             "env_steps": self.env_steps,
             "updates": self.updates,
             "best_return": self.best_return,
@@ -609,20 +789,22 @@ class PPOTrainer:
         }
 
     def load_state_dict(self, state, weights_only=False):
-        """Restore a checkpoint; ``weights_only`` restores model and normaliser but restarts counters."""
-        self.model.load_state_dict(state["model"])
-        if self.rollout_model is not self.model:
-            self.rollout_model.load_state_dict(state["model"])
-        self.normalizer.load_state_dict(state["normalizer"])
+        """Restore a checkpoint (``edubiped.rl.checkpoints``' format, every policy by name);
+        ``weights_only`` restores the policies' weights and normalisers but restarts everything else."""
+        missing = sorted(set(self.names) - set(state["policies"]))
+        if missing:
+            raise ValueError(f"the checkpoint has no policy for {missing}; it holds {sorted(state['policies'])}")
+        for policy in self.policies:
+            policy.load_state_dict(state["policies"][policy.name], weights_only)
         if weights_only:
             return
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.return_stats.load_state_dict(state["return_stats"])
         self.generator.set_state(state["generator"])
         torch.set_rng_state(state["torch_rng"])
         self.env_steps = int(state["env_steps"])
         self.updates = int(state["updates"])
         self.best_return = float(state["best_return"])
+        if self.steering is not None and state.get("steering") is not None:
+            self.steering.load_state_dict(tensors_to_numpy(state["steering"]))
         same_agents = int(state.get("num_envs", -1)) == self.num_envs
         if state.get("env_state") is not None and hasattr(self.env, "set_state") and same_agents:
             self.env.set_state(tensors_to_numpy(state["env_state"]))
@@ -630,6 +812,8 @@ class PPOTrainer:
             self.state.segment_length = state["segment_length"].numpy().copy()
             self.state.discounted_return = state["discounted_return"].numpy().copy()
         # else: the env cannot be restored, so episodes restart from the fresh reset in __init__
+        if self.steering is not None:
+            self.state.owner = self.steering.owners()
 
 
 def numpy_to_tensors(tree):

@@ -31,8 +31,8 @@ from edubiped import config as config_module
 from edubiped.envs import BipedVecEnv
 from edubiped.envs.toy import PointMassVecEnv
 from edubiped.files import RESUME_HINT, atomic_write_text
-from edubiped.rl.checkpoints import (add_inputs, check_compatible, check_network, find_checkpoint,
-                                     load_checkpoint, load_policy, save_checkpoint)
+from edubiped.rl.checkpoints import (CheckpointError, add_inputs, check_compatible, check_network, find_checkpoint,
+                                     holds_skills, load_checkpoint, load_policy, policy_state, save_checkpoint)
 from edubiped.rl.evaluation import run_episodes
 from edubiped.rl.events import EventMirror
 from edubiped.rl.metrics import MetricsLog, progress_line
@@ -103,7 +103,7 @@ def make_trainer(config, env, rollout_threads=None):
     obs_dim, act_dim = env.single_observation_space.shape[0], env.single_action_space.shape[0]
     mirror = symmetry_maps(obs_dim, act_dim) if ppo.get("symmetry_weight", 0.0) > 0.0 else None
     return PPOTrainer(env, ppo, seed=config["run"]["seed"], device=config["run"]["device"],
-                      rollout_threads=rollout_threads, mirror=mirror)
+                      rollout_threads=rollout_threads, mirror=mirror, policies={config["env"]["skill"]: ppo})
 
 
 # -- training: one loop for one skill or many ------------------------------------------------------
@@ -127,12 +127,14 @@ class SingleSkillRun:
         return {"lesson": float(np.mean(controller.lessons())), "assist_scale": float(np.mean(controller.scales()))}
 
     def save(self, path):
-        save_checkpoint(path, self.trainer, self.config, self.skill, self.config["run"]["env"])
+        save_checkpoint(path, self.trainer, self.config, self.config["run"]["env"])
 
     def restore(self, path):
         checkpoint = load_checkpoint(path)
+        if holds_skills(checkpoint):
+            raise CheckpointError(f"{path} is a multi-skill run's checkpoint, not this {self.skill} run's")
         check_compatible(checkpoint, self.trainer.obs_dim, self.trainer.act_dim, self.skill, path=str(path))
-        self.trainer.load_state_dict(checkpoint)
+        self.trainer.load_state_dict(dict(checkpoint, policies={self.skill: policy_state(checkpoint, self.skill, path)}))
 
     def start_from(self, sources, results_dir):
         """Weights and normaliser from one run folder or ``.pt`` (``sources``: it, or a list of one);
@@ -143,11 +145,13 @@ class SingleSkillRun:
         trainer = self.trainer
         path = find_checkpoint(source, "latest", results_dir)
         # a policy trained without a gait clock or a turn rate may start a run with them
-        checkpoint = add_inputs(load_checkpoint(path), trainer.obs_dim)
-        check_compatible(checkpoint, trainer.obs_dim, trainer.act_dim, self.skill, path=str(path))
-        check_network(checkpoint["model"], trainer.model, path, lambda layers, units: (
+        checkpoint = load_checkpoint(path)
+        state = add_inputs(policy_state(checkpoint, self.skill, path), trainer.obs_dim)
+        check_compatible(dict(checkpoint, obs_dim=state["obs_dim"]), trainer.obs_dim, trainer.act_dim,
+                         None if holds_skills(checkpoint) else self.skill, path=str(path))
+        check_network(state["model"], trainer.model, path, lambda layers, units: (
             f"add --set ppo.num_layers={layers} --set ppo.hidden_units={units}"))
-        trainer.load_state_dict(checkpoint, weights_only=True)
+        trainer.policies[0].load_state_dict(state, weights_only=True)
         yield f"initialised weights and normaliser from {path}"
 
     def progress_line(self, row):
@@ -163,7 +167,7 @@ def run_of(config, rollout_threads=None):
 def train_run(config, run_dir, resume=False, initialize_from=None, echo=print, make_plots_at_end=True,
               stop_after_updates=None, stop_at_env_steps=None, progress=None):
     """Train with a resolved ``config`` into ``run_dir``, one skill or many (a ``[multiskill]``
-    table: one policy per skill); returns the trainer (``PPOTrainer`` or ``MultiSkillTrainer``).
+    table: one policy per skill); returns its ``PPOTrainer``.
 
     ``resume``: continue from ``checkpoints/latest.pt`` (the config must be the run's own).
     ``initialize_from``: a run folder or ``.pt`` whose weights and normaliser start this run; for a
