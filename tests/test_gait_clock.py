@@ -139,3 +139,20 @@ def test_the_cadence_follows_the_commanded_speed():
     env.set_skill([0], "stand")
     env.step(np.zeros((2, 14)))
     assert env._out.clock_phase[0] == pytest.approx(env.control_dt / rewards.clock_period(1.0, 0.5, 0.0))
+
+
+def test_the_air_time_asks_for_the_clocks_swing_where_the_cadence_follows_the_speed():
+    """With env.gait_cadence_exponent α the clock's swing at v̂ lasts swing_seconds P(v̂) / P₀; the
+    air_time term asks for that swing (a step of it breaks even), without α for swing_seconds."""
+    def air_time(t_air, speed, exponent):
+        state = rewards.standing_state(1, touchdown_air_time=np.array([[t_air, 0.0]]), target_velocity=np.array([speed]),
+                                       gait_period=1.0, swing_seconds=0.4, cadence_exponent=exponent)
+        return rewards.air_time(state, 0)
+
+    swing = 0.4 * rewards.clock_period(1.0, 0.5, 1.5)  # 0.327 s at 1.5 m/s
+    assert air_time(swing, 1.5, 0.5) == pytest.approx(0.0, abs=1e-12)
+    assert air_time(0.4, 1.5, 0.5) == pytest.approx(0.4 - swing)  # a longer step earns
+    assert air_time(0.4, 1.0, 0.5) == pytest.approx(0.0)  # at the reference speed, swing_seconds
+    assert air_time(swing, 1.5, 0.0) == pytest.approx(swing - 0.4)  # without α: 0.4 s asked at every speed
+    slow = 0.4 * rewards.clock_period(1.0, 0.5, 0.5)  # 0.566 s at 0.5 m/s: a longer stride, a longer swing
+    assert air_time(1.0, 0.5, 0.5) == pytest.approx(1.0 - slow) and air_time(2.0, 0.5, 0.5) == pytest.approx(slow)

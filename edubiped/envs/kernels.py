@@ -266,6 +266,7 @@ def reward_kernel(rules_fields, out_fields, actions, target, turn, pose, episode
         pelvis_height=pose[:, POSE.pelvis_position + 2], pelvis_lateral=out.path_lateral,
         feet_contact=out.feet_contact, touchdown_alternates=out.touchdown_alternates,
         touchdown_air_time=out.touchdown_air_time, swing_seconds=rules.swing_seconds, gait_period=rules.gait_period,
+        cadence_exponent=rules.cadence_exponent,
         hip_pitch_velocity=out.hip_pitch_velocity, actions=actions, time_alive=out.time, clock_phase=out.clock_phase,
         terminated=out.fell, height_threshold=rules.height_threshold, episode_seconds=rules.episode_seconds)
     reward, weighted = out.reward, out.weighted_terms

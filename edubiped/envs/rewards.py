@@ -51,6 +51,7 @@ class RewardState(NamedTuple):
     episode_seconds: float  # s: the time limit, to scale the time-alive bonus
     swing_seconds: float  # s: the air time a step should last (air_time, gait_contact)
     gait_period: float  # s: the gait clock's stride period (gait_contact; 0 = no clock)
+    cadence_exponent: float = 0.0  # α of clock_period: > 0, the stride and its swing follow the commanded speed
 
 
 def standing_state(n, **fields):
@@ -67,7 +68,7 @@ def standing_state(n, **fields):
         feet_contact=np.ones((n, 2), bool), touchdown_alternates=np.zeros(n, bool),
         touchdown_air_time=np.zeros((n, 2)), hip_pitch_velocity=np.zeros((n, 2)), actions=np.zeros((n, 14)),
         time_alive=np.zeros(n), clock_phase=np.zeros(n), terminated=np.zeros(n, bool), height_threshold=0.8,
-        episode_seconds=30.0, swing_seconds=0.4, gait_period=0.0)
+        episode_seconds=30.0, swing_seconds=0.4, gait_period=0.0, cadence_exponent=0.0)
     unknown = set(fields) - set(state)
     if unknown:
         raise ValueError(f"unknown RewardState field(s) {sorted(unknown)}; valid: {', '.join(RewardState._fields)}")
@@ -146,13 +147,17 @@ def phase_penalty(s, k):
 @reward_term
 def air_time(s, k):
     """Σ_feet [min(t_air, 2 t_s) - t_s] at each touchdown: a step whose foot was in the air t_air >= t_s
-    (s, swing_seconds) earns, a shorter one (a shuffle) costs. Rudin et al. 2022's feet-air-time reward,
-    capped at 2 t_s so that standing on one leg does not pay."""
+    (s, swing_seconds; where the clock's cadence follows the commanded speed, its swing at that speed,
+    swing_seconds P(v̂) / P₀) earns, a shorter one (a shuffle) costs. Rudin et al. 2022's
+    feet-air-time reward, capped at 2 t_s so that standing on one leg does not pay."""
+    swing = s.swing_seconds
+    if s.cadence_exponent > 0.0 and s.gait_period > 0.0:  # the clock's swing lasts its share of a shorter stride
+        swing *= clock_period(s.gait_period, s.cadence_exponent, s.target_velocity[k]) / s.gait_period
     total = 0.0
     for side in range(2):
         t_air = s.touchdown_air_time[k, side]
         if t_air > 0.0:
-            total += min(t_air, 2.0 * s.swing_seconds) - s.swing_seconds
+            total += min(t_air, 2.0 * swing) - swing
     return total
 
 
