@@ -23,10 +23,11 @@ import math
 
 import numpy as np
 
-from edubiped.rl.checkpoints import load_policy, shipped_policy_path
+from edubiped.rl.checkpoints import (cadence_keys, env_config, gait_period, load_policy, observes_turn,
+                                     shipped_policy_path)
 from edubiped.rl.evaluation import STAND_BELOW, run_episodes, unassisted_env
 from edubiped.config import ConfigError
-from edubiped.envs.observations import OBSERVATION_SLICES, parts_of_size
+from edubiped.envs.observations import OBSERVATION_SLICES
 from edubiped.render.player import DRIVE_SCHEDULE, CommandSchedule
 from edubiped.rl.checkpoints import CheckpointError, find_checkpoint, holds_skills, load_checkpoint
 from edubiped.rl.multiskill import load_skill_policies, trained_commands
@@ -121,13 +122,6 @@ class _Deterministic:
         return self._trained.act(obs, deterministic=True)
 
 
-def gait_period(policy):
-    """The gait clock (env.gait_period, s; 0 = none) that ``policy`` was trained with, read from its
-    ``metadata`` (a bare callable has none): the env it runs in must observe the same clock."""
-    config = (getattr(policy, "metadata", None) or {}).get("config") or {}
-    return float((config.get("env") or {}).get("gait_period", 0.0))
-
-
 def load_switching():
     """The shipped stand and walk policies as one ``SwitchingController`` (ValueError in one line if
     either does not ship)."""
@@ -157,36 +151,6 @@ def turns(policy):
     """Whether ``policy`` was trained to turn: its env had a commanded turn rate (``env.turn_rate``),
     so its observation carries one (a bare callable: no)."""
     return trained_commands(policy, "walk").get("turn_rate") is not None
-
-
-def env_config(policy):
-    """The env keys ``policy`` needs beyond the defaults: {"gait_period": P} (its gait clock, s; 0 =
-    none, the observation without the clock), its ``gait_cadence_exponent`` where its clock followed
-    the commanded speed, and for a policy that observes a commanded turn rate {"turn_rate": 0.0}
-    (straight on; set another, or turn with ``BipedVecEnv.set_turn_rate``)."""
-    config = {"gait_period": gait_period(policy), **cadence_keys(policy)}
-    if observes_turn(policy):
-        config["turn_rate"] = 0.0
-    return config
-
-
-def cadence_keys(policy):
-    """{"gait_cadence_exponent": α} where ``policy`` was trained with its clock's period following
-    the commanded speed (``edubiped.envs.rewards.clock_period``), else {}: the env it runs in must
-    run its clock the same way."""
-    config = (getattr(policy, "metadata", None) or {}).get("config") or {}
-    exponent = float((config.get("env") or {}).get("gait_cadence_exponent", 0.0))
-    return {"gait_cadence_exponent": exponent} if exponent > 0.0 else {}
-
-
-def observes_turn(policy):
-    """Whether ``policy``'s observation has the commanded turn rate (``observations.TURN_PART``): a
-    stand trained beside a walk that turns has it too (a bare callable: no)."""
-    obs_dim = (getattr(policy, "metadata", None) or {}).get("obs_dim")
-    try:
-        return obs_dim is not None and parts_of_size(int(obs_dim))[1]
-    except ValueError:
-        return False
 
 
 def _episodes(skill, policy, seeds, seconds, first_seed=0, gait=False, push=None, switch_every=None,

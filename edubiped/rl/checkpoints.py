@@ -253,3 +253,41 @@ def shipped_policy_path(skill):
     """The policy shipped with the package for ``skill`` (edubiped/policies/<skill>.pt), or None."""
     path = Path(__file__).resolve().parent.parent / "policies" / f"{skill}.pt"
     return path if path.is_file() else None
+
+
+# -- the env a policy needs: read from its metadata (the configuration it was trained with) ---------
+def gait_period(policy):
+    """The gait clock (env.gait_period, s; 0 = none) that ``policy`` was trained with, read from its
+    ``metadata`` (a bare callable has none): the env it runs in must observe the same clock."""
+    config = (getattr(policy, "metadata", None) or {}).get("config") or {}
+    return float((config.get("env") or {}).get("gait_period", 0.0))
+
+
+def env_config(policy):
+    """The env keys ``policy`` needs beyond the defaults: {"gait_period": P} (its gait clock, s; 0 =
+    none, the observation without the clock), its ``gait_cadence_exponent`` where its clock followed
+    the commanded speed, and for a policy that observes a commanded turn rate {"turn_rate": 0.0}
+    (straight on; set another, or turn with ``BipedVecEnv.set_turn_rate``)."""
+    config = {"gait_period": gait_period(policy), **cadence_keys(policy)}
+    if observes_turn(policy):
+        config["turn_rate"] = 0.0
+    return config
+
+
+def cadence_keys(policy):
+    """{"gait_cadence_exponent": α} where ``policy`` was trained with its clock's period following
+    the commanded speed (``edubiped.envs.rewards.clock_period``), else {}: the env it runs in must
+    run its clock the same way."""
+    config = (getattr(policy, "metadata", None) or {}).get("config") or {}
+    exponent = float((config.get("env") or {}).get("gait_cadence_exponent", 0.0))
+    return {"gait_cadence_exponent": exponent} if exponent > 0.0 else {}
+
+
+def observes_turn(policy):
+    """Whether ``policy``'s observation has the commanded turn rate (``observations.TURN_PART``): a
+    stand trained beside a walk that turns has it too (a bare callable: no)."""
+    obs_dim = (getattr(policy, "metadata", None) or {}).get("obs_dim")
+    try:
+        return obs_dim is not None and parts_of_size(int(obs_dim))[1]
+    except ValueError:
+        return False

@@ -10,8 +10,9 @@ with the observation normaliser folded in, in float32::
 o: the raw observation, shape (batch, obs_dim), input ``observation``; a: the action in [−1, 1],
 shape (batch, act_dim), output ``action``; the batch size is free. The model's metadata holds
 ``skill``, ``obs_dim``, ``act_dim``, ``env_steps``, the source checkpoint, ``gait_period`` and
-``env_config``: the env keys the policy needs beyond the defaults, as JSON (its gait clock, and a turn
-rate of 0 for a policy that observes one), so ``gymnasium.make(..., config=json.loads(...))`` builds
+``env_config``: the env keys the policy needs beyond the defaults, as JSON (its gait clock and how its
+cadence follows the speed, and a turn rate of 0 for a policy that observes one:
+``edubiped.rl.checkpoints.env_config``), so ``gymnasium.make(..., config=json.loads(...))`` builds
 its env. The stochastic part
 (σ = exp(log_std)) is not exported: sampling is for training.
 
@@ -28,9 +29,8 @@ import warnings
 import torch
 from torch import nn
 
-from edubiped.envs.observations import parts_of_size
 from edubiped.files import atomic_write
-from edubiped.rl.checkpoints import CheckpointError, load_policy
+from edubiped.rl.checkpoints import CheckpointError, env_config, gait_period, load_policy
 
 INPUT, OUTPUT = "observation", "action"
 NEEDED = ("onnx", "onnxscript")
@@ -72,13 +72,9 @@ def export_onnx(path_or_run, out_path, checkpoint="best", results_dir="results",
                                     external_data=False, verbose=False)
     proto = program.model_proto
     proto.doc_string = __doc__.split("\n\n")[1]
-    gait_period = float(((policy.metadata.get("config") or {}).get("env") or {}).get("gait_period", 0.0))
-    env_config = {"gait_period": gait_period}
-    if parts_of_size(int(policy.obs_dim))[1]:  # it observes a commanded turn rate
-        env_config["turn_rate"] = 0.0
     metadata = {"skill": policy.skill, "obs_dim": policy.obs_dim, "act_dim": policy.act_dim,
                 "env_steps": policy.metadata["env_steps"], "source": policy.metadata["path"],
-                "gait_period": gait_period, "env_config": json.dumps(env_config),
+                "gait_period": gait_period(policy), "env_config": json.dumps(env_config(policy)),
                 "producer": "edubiped export-policy"}
     for key, value in metadata.items():
         entry = proto.metadata_props.add()
