@@ -307,7 +307,8 @@ def initialize_policies(trainer, sources, results_dir="results"):
         data = checkpoints.load_checkpoint(path)
         if checkpoints.holds_skills(data) and name not in data["policies"]:
             raise CheckpointError(f"{path} holds no {name!r} policy; it holds {sorted(data['policies'])}")
-        state = checkpoints.add_inputs(checkpoints.policy_state(data, name, path), trainer.obs_dim)  # new inputs join at zero
+        # inputs it was trained without (the clock, the turn rate) join at zero weight
+        state = checkpoints.add_inputs(checkpoints.policy_state(data, name, path), trainer.obs_dim)
         checkpoints.check_compatible(dict(data, obs_dim=state["obs_dim"]), trainer.obs_dim, trainer.act_dim,
                                      path=str(path))
         policy = trainer.policies[trainer.names.index(name)]
@@ -342,8 +343,8 @@ def trained_commands(policy, skill):
 # ================================================================================================
 class MultiSkillRun:
     """A multi-skill run for ``training.train_run``: the env with every skill, its ``PPOTrainer``
-    (``make_multiskill_trainer``), and how its checkpoints (every policy in one file), starting weights (``POLICY=RUN``), curriculum
-    files (``curriculum_<skill>.csv``) and progress line look. ``rollout_threads``: torch's threads
+    (``make_multiskill_trainer``), and how its checkpoints (every policy in one file), starting weights
+    (``POLICY=RUN``), curriculum files (``curriculum_<skill>.csv``) and progress line look. ``rollout_threads``: torch's threads
     while collecting (``runs.apply_threads``)."""
 
     def __init__(self, config, rollout_threads=None):

@@ -12,8 +12,8 @@ The algorithm (Schulman et al. 2017, "Proximal Policy Optimization Algorithms"):
 4. repeat until ``max_steps`` environment steps.
 
 Sections below, in order: observation normaliser → networks → GAE → losses → update → a policy's
-``Learner`` → rollout → ``PPOTrainer`` (ties it all together, plus ``state_dict`` for checkpoints) → ``TrainedPolicy`` (for
-``evaluate`` and ``play``). Implementation details follow "The 37 implementation details of PPO"
+``Learner`` → rollout → ``PPOTrainer`` (ties it all together, one policy or several, plus ``state_dict``
+for checkpoints) → ``TrainedPolicy`` (for ``evaluate`` and ``play``). Implementation details follow "The 37 implementation details of PPO"
 (Huang et al., ICLR blog track 2022; cited below as "37 details #k") and CleanRL's
 ``ppo_continuous_action.py``, with one deliberate difference: we bootstrap from V(final observation) when
 an episode is *truncated* by a time limit, and only treat *termination* as the end of the return.
@@ -523,8 +523,10 @@ def collect_rollout(env, policies, state, num_steps, time_horizon, generator, ga
     segment_ends[-1] = True  # the rollout ends every segment: bootstrap from V(s_T)
     grid = {"raw_obs": raw_obs, "actions": actions, "rewards": rewards, "owner": owners,
             "terminated": terminated, "segment_ends": segment_ends,
-            "bootstrap_obs": torch.from_numpy(np.concatenate(bootstrap_obs)) if bootstrap_obs else raw_obs.new_zeros(0, obs_dim),
-            "bootstrap_index": torch.from_numpy(np.concatenate(bootstrap_index)) if bootstrap_index else torch.zeros(0, dtype=torch.long),
+            "bootstrap_obs": torch.from_numpy(np.concatenate(bootstrap_obs)) if bootstrap_obs
+            else raw_obs.new_zeros(0, obs_dim),
+            "bootstrap_index": torch.from_numpy(np.concatenate(bootstrap_index)) if bootstrap_index
+            else torch.zeros(0, dtype=torch.long),
             "last_obs": torch.from_numpy(state.obs.copy()), "last_owner": torch.from_numpy(owners[-1].numpy().copy()),
             "discounted_returns": torch.from_numpy(discounted_returns)}
     grid["log_probs"], grid["values"], grid["next_values"] = values_of_rollout(policies, grid, means, stds)
