@@ -29,7 +29,7 @@ from edubiped.rl.evaluation import STAND_BELOW, run_episodes, unassisted_env
 from edubiped.config import ConfigError
 from edubiped.envs.observations import OBSERVATION_SLICES
 from edubiped.render.player import DRIVE_SCHEDULE, CommandSchedule
-from edubiped.rl.checkpoints import CheckpointError, find_checkpoint, holds_skills, load_checkpoint
+from edubiped.rl.checkpoints import CheckpointError, find_checkpoint, holds_skills, load_checkpoint, trained_policy
 from edubiped.rl.multiskill import load_skill_policies, trained_commands
 
 #: The skills a shipped policy may exist for, in the order ``acceptance`` checks them.
@@ -104,8 +104,9 @@ def load_candidate(skill, source, checkpoint="latest", results_dir="results"):
     if skill not in SKILLS or not source:
         raise ConfigError(f"--policy {skill}={source}: expected SKILL=RUN with SKILL one of {', '.join(SKILLS)}")
     path = find_checkpoint(source, checkpoint, results_dir)
-    if not holds_skills(load_checkpoint(path)):
-        return _Deterministic(load_policy(path))
+    data = load_checkpoint(path)
+    if not holds_skills(data):
+        return _Deterministic(trained_policy(data, path))
     policies = load_skill_policies(path)
     if skill not in policies:
         raise CheckpointError(f"{path} holds no {skill!r} policy; it holds {', '.join(policies)}")

@@ -206,7 +206,12 @@ def load_policy(path_or_run, checkpoint="latest", results_dir="results", seed=0,
     env_steps, config, env), which is what ``edubiped play`` and ``evaluate`` need.
     """
     path = find_checkpoint(path_or_run, checkpoint, results_dir)
-    data = load_checkpoint(path)
+    return trained_policy(load_checkpoint(path), path, seed, skill)
+
+
+def trained_policy(data, path, seed=0, skill=None):
+    """The :class:`edubiped.rl.ppo.TrainedPolicy` of a loaded checkpoint ``data`` (read from ``path``):
+    its policy, or the one named ``skill``."""
     state = policy_state(data, skill or data.get("skill"), path)
     ppo = state["ppo"]
     model = ActorCritic(int(data["obs_dim"]), int(data["act_dim"]), ppo["num_layers"], ppo["hidden_units"],

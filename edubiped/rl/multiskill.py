@@ -40,7 +40,7 @@ import torch
 from curriculum import Curriculum
 from edubiped import config as config_module
 from edubiped.config import ConfigError
-from edubiped.rl.checkpoints import CheckpointError, find_checkpoint, load_policy
+from edubiped.rl.checkpoints import CheckpointError, find_checkpoint
 from edubiped.rl.evaluation import run_episodes
 from edubiped.rl.metrics import progress_line
 from edubiped.rl.runs import load_run_config
@@ -282,7 +282,7 @@ def load_skill_policies(path_or_run, checkpoint="latest", results_dir="results",
     if not checkpoints.holds_skills(data):
         raise CheckpointError(f"{path} is a policy of one skill ({data.get('skill')}), not a multi-skill run")
     table = data["config"]["multiskill"]
-    loaded = {name: load_policy(path, seed=seed, skill=name) for name in data["policies"]}
+    loaded = {name: checkpoints.trained_policy(data, path, seed, skill=name) for name in data["policies"]}
     names = policy_names(table)
     by_skill = {}
     for skill, p in zip(table["skills"], policy_of_skill(table)):

@@ -535,7 +535,6 @@ def collect_rollout(env, policies, state, num_steps, time_horizon, generator, ga
     grid.update({
         "reward_terms": {name: total / count for name, total in term_sums.items()},
         "episode_returns": episode_returns, "episode_lengths": episode_lengths, "falls": falls,
-        "forward_velocity": forward_velocity if has_speed else None,
         "mean_forward_speed": float(np.mean(forward_velocity.mean(axis=1))) if has_speed else float("nan"),
     })
     return grid
