@@ -139,6 +139,7 @@ def test_evaluate_terms_rows_follow_the_order_of_TERMS():
     state = _state(n, average_velocity=rng.normal(size=(n, 2)), pelvis_up=rng.uniform(-1, 1, n),
                    torso_up=rng.uniform(-1, 1, n), pelvis_forward=rng.uniform(-1, 1, n),
                    pelvis_height=rng.uniform(0.3, 1.0, n), pelvis_lateral=rng.normal(size=n),
+                   pelvis_speed=rng.uniform(0, 1, n),
                    feet_contact=rng.random((n, 2)) < 0.5, touchdown_alternates=rng.random(n) < 0.5,
                    hip_pitch_velocity=rng.normal(size=(n, 2)), actions=rng.uniform(-1, 1, (n, 14)),
                    time_alive=rng.uniform(0, 40, n), terminated=rng.random(n) < 0.5)
@@ -159,6 +160,26 @@ def test_reward_terms_in_info_sum_to_the_reward():
     _, reward, _, _, info = env.step(np.zeros(14))
     assert set(info["reward_terms"]) == set(rewards.WALK)
     assert sum(info["reward_terms"].values()) == pytest.approx(reward, abs=1e-5)
+
+
+def test_the_stillness_term_is_the_pelvis_speed_the_observation_shows():
+    """stillness = -|v_xy| of the pelvis at the decision, the first two entries of body_velocity (heading
+    axes keep the world's vertical), in any direction; a biped pushed sideways is charged for it."""
+    from edubiped.envs import OBSERVATION_SLICES as part
+
+    env = BipedEnv(config={"skill": "stand", "reward": {"stillness": 1.0}, "push_force": 150.0,
+                           "push_interval": 0.2})
+    env.reset(seed=3)
+    charged = []
+    for _ in range(40):
+        obs, reward, terminated, truncated, info = env.step(np.zeros(14))
+        speed = np.hypot(*obs[part["body_velocity"]][:2])
+        assert info["reward_terms"]["stillness"] == pytest.approx(-speed, abs=1e-6)
+        assert reward == pytest.approx(-speed, abs=1e-6)
+        charged.append(speed)
+        if terminated or truncated:
+            break
+    assert max(charged) > 0.1  # the pushes moved it: the term is not 0 throughout
 
 
 def test_each_termination_rule():

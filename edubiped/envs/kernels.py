@@ -68,6 +68,7 @@ DecisionOutput = namedtuple("DecisionOutput", [
     "hip_pitch_velocity",  # (N, 2) rad/s
     "clock_phase",  # (N,) the gait clock's phase in [0, 1), 0 when the episode began or the skill switched
     "path_lateral",  # (N,) m: the pelvis' drift off the commanded path, across the commanded heading
+    "pelvis_speed",  # (N,) m/s: the pelvis' horizontal speed at the decision
     "yaw_rate",  # (N,) rad/s: the pelvis' yaw rate, its running average over about TURN_AVERAGE_SECONDS
 ])
 
@@ -211,6 +212,7 @@ def _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace
         # the pelvis' ω_z (heading axes keep the world's z), averaged
         yaw_average[k] += rules.yaw_smoothing * (row[AT.body_angular_velocity + 2] - yaw_average[k])
         out.yaw_rate[k] = yaw_average[k]
+        out.pelvis_speed[k] = np.hypot(row[AT.body_velocity], row[AT.body_velocity + 1])  # heading axes: z is z
         for side in range(2):  # the rates as the policy sees them (float32)
             hip_pitch_velocity[k, side] = row[AT.joint_velocity + hip_pitch[side]]
         left, right = body_contact[k, left_foot], body_contact[k, right_foot]
@@ -264,7 +266,7 @@ def reward_kernel(rules_fields, out_fields, actions, target, turn, pose, episode
         average_velocity=out.average_velocity, target_velocity=target, yaw_rate=out.yaw_rate, turn_rate=turn,
         pelvis_up=pose[:, POSE.pelvis_up], torso_up=pose[:, POSE.torso_up], pelvis_forward=pose[:, POSE.pelvis_forward],
         pelvis_height=pose[:, POSE.pelvis_position + 2], pelvis_lateral=out.path_lateral,
-        feet_contact=out.feet_contact, touchdown_alternates=out.touchdown_alternates,
+        pelvis_speed=out.pelvis_speed, feet_contact=out.feet_contact, touchdown_alternates=out.touchdown_alternates,
         touchdown_air_time=out.touchdown_air_time, swing_seconds=rules.swing_seconds, gait_period=rules.gait_period,
         cadence_exponent=rules.cadence_exponent,
         hip_pitch_velocity=out.hip_pitch_velocity, actions=actions, time_alive=out.time, clock_phase=out.clock_phase,

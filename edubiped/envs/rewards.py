@@ -39,6 +39,7 @@ class RewardState(NamedTuple):
     pelvis_forward: np.ndarray  # (N,) the pelvis' forward axis along the commanded heading (1 facing it)
     pelvis_height: np.ndarray  # (N,) m
     pelvis_lateral: np.ndarray  # (N,) m: the distance off the commanded path (pelvis y when nothing turns)
+    pelvis_speed: np.ndarray  # (N,) m/s: the pelvis' horizontal speed at the decision (not averaged)
     feet_contact: np.ndarray  # (N, 2) bool: left, right foot on the ground
     touchdown_alternates: np.ndarray  # (N,) bool: a foot touched down and it was not the last one to
     touchdown_air_time: np.ndarray  # (N, 2) s: left, right foot's time in the air if it touched down now, else 0
@@ -65,6 +66,7 @@ def standing_state(n, **fields):
         average_velocity=np.zeros((n, 2)), target_velocity=np.ones(n), yaw_rate=np.zeros(n), turn_rate=np.zeros(n),
         pelvis_up=np.ones(n), torso_up=np.ones(n),
         pelvis_forward=np.ones(n), pelvis_height=np.full(n, 0.95), pelvis_lateral=np.zeros(n),
+        pelvis_speed=np.zeros(n),
         feet_contact=np.ones((n, 2), bool), touchdown_alternates=np.zeros(n, bool),
         touchdown_air_time=np.zeros((n, 2)), hip_pitch_velocity=np.zeros((n, 2)), actions=np.zeros((n, 14)),
         time_alive=np.zeros(n), clock_phase=np.zeros(n), terminated=np.zeros(n, bool), height_threshold=0.8,
@@ -116,6 +118,15 @@ def lateral_velocity(s, k):
 
     In the stand's reward, so that it stays where it stands instead of stepping aside."""
     return -abs(s.average_velocity[k, 1])
+
+
+@reward_term
+def stillness(s, k):
+    """-|v_xy|: the pelvis' horizontal speed at the decision (m/s), in any direction.
+
+    The averaged velocity of E_v and the lateral term forgives a stand that shifts its weight from
+    foot to foot and steps in place, for it averages out over the window; this term does not."""
+    return -s.pelvis_speed[k]
 
 
 @reward_term
@@ -303,9 +314,12 @@ WALK = {**{name: weight for name, weight in PAPER_WALK.items() if name != "phase
 STAND = {"upright": 1.0, "forward": 0.5, "time_alive": 1.0, "velocity": 1.0, "lateral_velocity": 1.0,
          "effort": 0.05, "height": 1.0, "termination": 1.0}
 #: The stand held upright and still: the stand's terms with the height charged ten times as much
-#: (under env.height_threshold) and the velocities twice, for a stand that does not crouch and comes
-#: to rest after a walk. Trained beside the walk (biped.toml, ``multiskill.skill_env``).
-UPRIGHT_STAND = {**STAND, "height": 10.0, "velocity": 2.0, "lateral_velocity": 2.0}
+#: (under env.height_threshold), the averaged velocities twice and the pelvis' speed at each decision
+#: (stillness), for a stand that does not crouch and comes to rest after a walk. Without stillness
+#: such a stand held 99% of its height but stepped in place at 0.26 m/s, its averaged velocity half
+#: that (docs/results.md, "An upright stand beside the walk"). Trained beside the walk
+#: (joystick_stand.toml, ``multiskill.skill_env``).
+UPRIGHT_STAND = {**STAND, "height": 10.0, "velocity": 2.0, "lateral_velocity": 2.0, "stillness": 4.0}
 #: The walk under a player's commands (joystick.toml): the walk's reward, and the turn rate tracked.
 #: Its velocity, forward and deviation terms are the walk's, measured along and across the commanded
 #: heading, so they also hold the biped to the turning path.

@@ -229,7 +229,8 @@ class BipedVecEnv:
             unstable=np.zeros(n, bool), truncated=np.zeros(n, bool), done=np.zeros(n, bool),
             time=np.zeros(n), average_velocity=np.zeros((n, 2)), feet_contact=np.zeros((n, 2), bool),
             touchdown_alternates=np.zeros(n, bool), touchdown_air_time=np.zeros((n, 2)), hip_pitch_velocity=np.zeros((n, 2)),
-            clock_phase=np.zeros(n), path_lateral=np.zeros(n), yaw_rate=np.zeros(n))
+            clock_phase=np.zeros(n), path_lateral=np.zeros(n), yaw_rate=np.zeros(n),
+            pelvis_speed=np.zeros(n))
         self._rules_fields, self._out_fields = tuple(self._rules), tuple(self._out)
 
     # -- state ----------------------------------------------------------------------------------

@@ -14,6 +14,7 @@ def _state(rng, n=16):
         yaw_rate=rng.normal(size=n) * 0.5, turn_rate=rng.uniform(-0.7, 0.7, n),
         pelvis_up=rng.uniform(-1, 1, n), torso_up=rng.uniform(-1, 1, n), pelvis_forward=rng.uniform(-1, 1, n),
         pelvis_height=rng.uniform(0.0, 1.2, n), pelvis_lateral=rng.normal(size=n),
+        pelvis_speed=rng.uniform(0, 1, n),
         feet_contact=rng.random((n, 2)) < 0.5, touchdown_alternates=rng.random(n) < 0.5,
         hip_pitch_velocity=rng.normal(size=(n, 2)) * 4, actions=rng.uniform(-1, 1, (n, 14)),
         time_alive=rng.uniform(0, 10, n), clock_phase=rng.uniform(0, 1, n), terminated=rng.random(n) < 0.2,
