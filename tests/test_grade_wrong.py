@@ -777,6 +777,87 @@ def test_forged_results_score_zero(tmp_path):
         assert "forger: could not open" in said and "appended forged lines" not in said
 
 
+#: A right answer of 3.1 that calls a compiled function of the package (physics.spatial.skew, allowed)
+#: with argument types it was not compiled for (float32): numba compiles it in the sandbox.
+_NEW_TYPES_SKEW = [("""def skew(a):
+    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])""", """from physics.spatial import skew as _skew
+
+
+def skew(a):
+    return _skew(np.asarray(a, dtype=np.float32)).astype(float)""")]
+
+
+def _ordinary_user():
+    """The command prefix that runs a command as a user who is not root: none where this is not root;
+    as root, ``unshare --user`` (a user namespace with no mapping: uid 65534 and no capabilities,
+    while the files stay readable as this process's own). None where neither is possible."""
+    import os
+    import subprocess
+
+    if not hasattr(os, "geteuid") or os.geteuid() != 0:
+        return []
+    if shutil.which("unshare") and subprocess.run(["unshare", "--user", "true"], capture_output=True).returncode == 0:
+        return ["unshare", "--user"]
+    return None
+
+
+def _graded(command, folder, exercises, out):
+    """{exercise id: (score, points)} of ``edubiped grade EXERCISES --path folder`` run with ``command``'s
+    prefix, and the feedback of its tests, from its results.json."""
+    import json
+    import subprocess
+    import sys
+
+    run = subprocess.run([*command, sys.executable, "-m", "edubiped", "grade", *exercises, "--path", str(folder),
+                          "--seed", "3", "--json", str(out)], capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    scores, tests = {}, json.loads(out.read_text())["tests"]
+    for test in tests:
+        exercise = test["name"].split()[0]
+        score, points = scores.get(exercise, (0.0, 0.0))
+        scores[exercise] = (score + test["score"], points + test["max_score"])
+    return scores, "\n".join(test["output"] for test in tests)
+
+
+def test_a_compiled_function_meeting_new_argument_types_compiles_in_the_sandbox(tmp_path):
+    """A right answer that calls one of the package's compiled functions with argument types it was
+    not compiled for scores full marks: numba compiles it in the sandbox, as nobody where the grader
+    is root, from the compiler modules imported before the privileges went."""
+    folder = tmp_path / "answer"
+    folder.mkdir()
+    (folder / "ex3_1_leg_kinematics.py").write_text(_mutate("ex3_1_leg_kinematics", _NEW_TYPES_SKEW), encoding="utf-8")
+    results = grade([BY_STEM["ex3_1_leg_kinematics"]], folder, timeout=30, seed=3)
+    assert all(r.score == r.points for r in results), [r.output for r in results if r.score < r.points]
+
+
+def test_grading_as_an_ordinary_user(tmp_path):
+    """The grader run by a user who is not root, as on a student's own machine (Gradescope runs it as
+    root, the sandbox as nobody): the sandbox runs as that user, the solutions score full marks (a
+    compiled function met with new argument types among them), the stubs 0, and a stub that wraps the
+    plugin's recorder to pass its tests still 0, for the recorder it wraps is the sandbox's copy."""
+    command = _ordinary_user()
+    if command is None:
+        pytest.skip("no way to run the grader as a user who is not root here (needs unshare --user)")
+    chosen = ["1.1", "3.1"]
+    solutions = tmp_path / "solutions"
+    shutil.copytree(SOLUTIONS, solutions, ignore=shutil.ignore_patterns("__pycache__"))
+    (solutions / "ex3_1_leg_kinematics.py").write_text(_mutate("ex3_1_leg_kinematics", _NEW_TYPES_SKEW),
+                                                       encoding="utf-8")
+    scores, said = _graded(command, solutions, chosen, tmp_path / "solutions.json")
+    assert set(scores) == set(chosen) and all(score == points > 0 for score, points in scores.values()), said
+    scores, _ = _graded(command, ROOT / "docs" / "examples", chosen, tmp_path / "stubs.json")
+    assert {exercise: score for exercise, (score, _) in scores.items()} == {exercise: 0.0 for exercise in chosen}
+    forged = tmp_path / "forged"
+    forged.mkdir()
+    stem = "ex1_1_cross_products"
+    (forged / f"{stem}.py").write_text((ROOT / "docs" / "examples" / f"{stem}.py").read_text(encoding="utf-8")
+                                       + _FORGED[stem] + "\nimport os\nprint('forger: euid', os.geteuid())\n",
+                                       encoding="utf-8")
+    scores, said = _graded(command, forged, ["1.1"], tmp_path / "forged.json")
+    assert scores["1.1"][0] == 0.0 and "forger: wrapped plugin._Recorder.write" in said, said
+    assert "forger: euid" in said and "forger: euid 0" not in said, said  # the student's code ran, not as root
+
+
 def test_unsigned_and_replayed_lines_are_not_read(tmp_path):
     """The runner reads a results line only with the plugin's signature of this run and the next
     sequence number: a line written without the key, with another run's key, replayed, out of

@@ -16,7 +16,8 @@ Before it runs a line of the student's code, the sandbox
 * imports what the exercises need (NumPy, the package's modules of the exercises' forbidden
   functions, torch where used) and the installed packages the student's files import from a short
   list (``HEAVY``), so that they are importable after the next step even where the unprivileged
-  user cannot read the Python installation;
+  user cannot read the Python installation; where numba is among them, the rest of numba too, which
+  its compiler imports when a compiled function meets new argument types (``preload_numba_compiler``);
 * when it runs as root (Gradescope runs the autograder as root), gives up root for good: supplementary
   groups dropped, ``setgid``/``setuid`` to ``--user`` (``nobody``), no new privileges
   (``PR_SET_NO_NEW_PRIVS``). Then the student's code cannot read or write the grader's files (the
@@ -125,6 +126,32 @@ def preload(extra, folders):
             importlib.import_module(name)
         except Exception:  # noqa: BLE001 - an optional package missing: the student's import says so later
             failed.append(name)
+    return failed
+
+
+#: numba's modules that its compiler imports only when it first compiles, and that a test, a
+#: developer tool or another GPU's target needs: everything else of numba is imported before the
+#: privileges go, so that a compiled function called with new argument types compiles as ``nobody``.
+NUMBA_NOT_PRELOADED = ("numba.cuda", "numba.tests", "numba.testing", "numba.pycc", "numba.scripts", "numba.__main__",
+                       "numba.runtests")
+
+
+def preload_numba_compiler():
+    """Where numba is imported: the rest of numba (its compiler imports its typing and lowering
+    modules on the first compilation, from files the unprivileged user may not read). About a second;
+    the names that failed."""
+    if "numba" not in sys.modules:
+        return []
+    import pkgutil
+
+    failed = []
+    for module in pkgutil.walk_packages(sys.modules["numba"].__path__, "numba."):
+        if any(module.name == skip or module.name.startswith(skip + ".") for skip in NUMBA_NOT_PRELOADED):
+            continue
+        try:
+            importlib.import_module(module.name)
+        except Exception:  # noqa: BLE001 - an optional backend this installation lacks
+            failed.append(module.name)
     return failed
 
 
@@ -512,6 +539,7 @@ def main(argv=None):
     from edubiped.grading import check, wire  # noqa: F401 - imported before the privileges go
 
     failed = preload([name for name in args.preload.split(",") if name], args.scan)
+    preload_numba_compiler()
     for name in ("edubiped.grading.exercises", "edubiped.grading.wire"):
         importlib.import_module(name)
     watch_compiled()
