@@ -163,8 +163,9 @@ def test_reward_terms_in_info_sum_to_the_reward():
 
 
 def test_the_stillness_term_is_the_pelvis_speed_the_observation_shows():
-    """stillness = -|v_xy| of the pelvis at the decision, the first two entries of body_velocity (heading
-    axes keep the world's vertical), in any direction; a biped pushed sideways is charged for it."""
+    """stillness = exp(-(|v_xy| / 0.2)²) of the pelvis at the decision, |v_xy| from the first two entries
+    of body_velocity (heading axes keep the world's vertical), in any direction; a biped pushed
+    sideways earns less."""
     from edubiped.envs import OBSERVATION_SLICES as part
 
     env = BipedEnv(config={"skill": "stand", "reward": {"stillness": 1.0}, "push_force": 150.0,
@@ -174,12 +175,12 @@ def test_the_stillness_term_is_the_pelvis_speed_the_observation_shows():
     for _ in range(40):
         obs, reward, terminated, truncated, info = env.step(np.zeros(14))
         speed = np.hypot(*obs[part["body_velocity"]][:2])
-        assert info["reward_terms"]["stillness"] == pytest.approx(-speed, abs=1e-6)
-        assert reward == pytest.approx(-speed, abs=1e-6)
+        bonus = np.exp(-(speed / rewards.STILLNESS_SPEED) ** 2)
+        assert info["reward_terms"]["stillness"] == pytest.approx(bonus, abs=1e-6) == reward
         charged.append(speed)
         if terminated or truncated:
             break
-    assert max(charged) > 0.1  # the pushes moved it: the term is not 0 throughout
+    assert max(charged) > 0.1  # the pushes moved it: the bonus is not 1 throughout
 
 
 def test_each_termination_rule():

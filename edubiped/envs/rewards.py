@@ -120,13 +120,20 @@ def lateral_velocity(s, k):
     return -abs(s.average_velocity[k, 1])
 
 
+STILLNESS_SPEED = 0.2  # m/s: the pelvis speed at which the stillness bonus has fallen to e^-1
+
+
 @reward_term
 def stillness(s, k):
-    """-|v_xy|: the pelvis' horizontal speed at the decision (m/s), in any direction.
+    """exp(-(|v_xy| / 0.2 m/s)²): 1 with the pelvis at rest, e^-1 at 0.2 m/s in any direction (|v_xy| its
+    horizontal speed at the decision, m/s).
 
     The averaged velocity of E_v and the lateral term forgives a stand that shifts its weight from
-    foot to foot and steps in place, for it averages out over the window; this term does not."""
-    return -s.pelvis_speed[k]
+    foot to foot and steps in place, for it averages out over the window; this term does not. A bonus
+    (Rudin et al. 2022's tracking kernel), not a penalty: as -|v_xy| with weight 4, a stand just
+    switched from a 1 m/s walk earned about -4.5 a step, less than falling at once (-1), and the
+    stand and walk trained beside it fell three times as often after 2M steps as at the start."""
+    return np.exp(-(s.pelvis_speed[k] / STILLNESS_SPEED) ** 2)
 
 
 @reward_term
@@ -314,12 +321,12 @@ WALK = {**{name: weight for name, weight in PAPER_WALK.items() if name != "phase
 STAND = {"upright": 1.0, "forward": 0.5, "time_alive": 1.0, "velocity": 1.0, "lateral_velocity": 1.0,
          "effort": 0.05, "height": 1.0, "termination": 1.0}
 #: The stand held upright and still: the stand's terms with the height charged ten times as much
-#: (under env.height_threshold), the averaged velocities twice and the pelvis' speed at each decision
-#: (stillness), for a stand that does not crouch and comes to rest after a walk. Without stillness
-#: such a stand held 99% of its height but stepped in place at 0.26 m/s, its averaged velocity half
-#: that (docs/results.md, "An upright stand beside the walk"). Trained beside the walk
-#: (joystick_stand.toml, ``multiskill.skill_env``).
-UPRIGHT_STAND = {**STAND, "height": 10.0, "velocity": 2.0, "lateral_velocity": 2.0, "stillness": 4.0}
+#: (under env.height_threshold), the averaged velocities twice and a bonus for a pelvis at rest at
+#: each decision (stillness), for a stand that does not crouch and comes to rest after a walk.
+#: Without stillness such a stand held 99% of its height but stepped in place at 0.26 m/s, its
+#: averaged velocity half that (docs/results.md, "An upright stand beside the walk"). Trained beside
+#: the walk (joystick_stand.toml, ``multiskill.skill_env``).
+UPRIGHT_STAND = {**STAND, "height": 10.0, "velocity": 2.0, "lateral_velocity": 2.0, "stillness": 2.0}
 #: The walk under a player's commands (joystick.toml): the walk's reward, and the turn rate tracked.
 #: Its velocity, forward and deviation terms are the walk's, measured along and across the commanded
 #: heading, so they also hold the biped to the turning path.
