@@ -18,7 +18,7 @@ from edubiped.envs.observations import (OBSERVATION_SIZE, OBSERVATION_SLICES, PO
                                         observe_agent)
 from edubiped.envs.toy import PointMassVecEnv
 from edubiped.rl.metrics import read_metrics
-from edubiped.rl.ppo import ActorCritic, PPOTrainer, RunningObsNormalizer, ppo_update, symmetry_loss
+from edubiped.rl.ppo import ActorCritic, PPOTrainer, RunningObsNormalizer, ppo_losses, ppo_update, symmetry_loss
 from edubiped.rl.symmetry import (SymmetryMaps, action_mirror, joint_mirror, mirror, mirror_name, mirror_state,
                                   normalised_joint_signs, observation_mirror, symmetry_maps)
 
@@ -227,6 +227,34 @@ def test_ppo_update_with_weight_zero_is_unchanged_and_with_a_weight_reports_the_
     assert weighted["loss"] == pytest.approx(weighted["policy_loss"] + 0.5 * weighted["value_loss"]
                                              - 5e-3 * weighted["entropy"] + 4.0 * weighted["symmetry_loss"], rel=1e-4)
     assert not all(torch.equal(a, b) for a, b in zip(plain_weights, weighted_weights))
+
+
+def test_the_update_runs_the_actor_once_per_minibatch_for_both_losses_with_the_same_gradient():
+    """With the mirror loss, ppo_update runs the actor twice a minibatch (the observations, read by the
+    PPO losses and the mirror loss alike, and the mirrored ones), not three times; the loss and its
+    gradient are those of the two losses each running the actor itself."""
+    obs, mirrored, maps = fixed_batch(64)
+    perm, sign = maps.action("cpu")
+    batch = ppo_batch(obs, mirrored, biped.N_ACTUATED)
+    model = asymmetric_model()
+    gradients = []
+    for shared in (False, True):
+        model.zero_grad()
+        mean = model.actor_mean(obs) if shared else None
+        terms = ppo_losses(model, obs, batch["actions"], batch["log_probs"], batch["advantages"], batch["returns"],
+                           batch["values"], mean=mean)
+        loss = terms["policy_loss"] + 4.0 * symmetry_loss(model, obs, mirrored, perm, sign, mean=mean)
+        loss.backward()
+        gradients.append((float(loss), [p.grad.clone() for p in model.parameters() if p.grad is not None]))
+    (separate, separate_grads), (shared, shared_grads) = gradients
+    assert shared == pytest.approx(separate, rel=1e-6)
+    assert all(torch.allclose(a, b, rtol=1e-5, atol=1e-7) for a, b in zip(separate_grads, shared_grads))
+    calls = []
+    model.actor_mean.register_forward_hook(lambda module, inputs, output: calls.append(inputs[0].shape[0]))
+    ppo_update(model, torch.optim.Adam(model.parameters(), lr=3e-4), batch, num_epoch=2, batch_size=32,
+               generator=torch.Generator().manual_seed(0), symmetry_weight=4.0, action_mirror=(perm, sign))
+    minibatches = obs.shape[0] // 32
+    assert calls == [32] * (2 * minibatches * 2)  # 2 epochs x minibatches x (observations, mirrored ones)
 
 
 # -- the configuration and the trainer -----------------------------------------------------------------

@@ -5,7 +5,7 @@ The update's floor is its arithmetic at the rate of a matrix product of its own 
 same process with the same threads: F = epochs x minibatches x 6 B (passes_actor W_actor + W_critic)
 floating-point operations a round (a linear layer of W = in x out weights costs 2 B W in the forward
 pass and 4 B W in the backward pass for B samples; the actor runs once for the losses and, with the
-mirror-symmetry loss, twice more: its mean again and the mirrored observations), so floor = F / rate.
+mirror-symmetry loss, once more on the mirrored observations), so floor = F / rate.
 The rollout's floor is the physics alone: the time of ``physics.step`` for one decision of every
 agent (``decision_period`` sub-steps), times the decisions of a round.
 """
@@ -30,7 +30,7 @@ def update_flops(trainer):
     """Floating-point operations of one round's PPO update (module docstring)."""
     ppo, model = trainer.ppo, trainer.model
     minibatches = -(-trainer.steps_per_update // ppo["batch_size"])
-    actor_passes = 3 if trainer.symmetry is not None else 1
+    actor_passes = 2 if trainer.symmetry is not None else 1
     per_sample = 6 * (actor_passes * linear_weights(model.actor_mean) + linear_weights(model.critic))
     return ppo["num_epoch"] * minibatches * min(ppo["batch_size"], trainer.steps_per_update) * per_sample
 
