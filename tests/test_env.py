@@ -101,7 +101,6 @@ def test_reward_terms_on_hand_built_states():
     # the phase terms reward alternation and penalise double support
     assert _per_agent(rewards.phase_bonus, _state(touchdown_alternates=np.array([True, False]))) == [1.0, 0.0]
     assert _per_agent(rewards.phase_penalty, _state(feet_contact=np.array([[True, True], [True, False]]))) == [-1.0, 0.0]
-    assert _per_agent(rewards.double_support, _state(feet_contact=np.array([[True, True], [True, False]]))) == [1.0, 0.0]
     # legs swinging in phase are penalised, in anti-phase not
     limb = _per_agent(rewards.limb, _state(hip_pitch_velocity=np.array([[2.0, -2.0], [2.0, 2.0]])))
     assert limb[0] == 0.0 and limb[1] < 0.0

@@ -180,13 +180,6 @@ def air_time(s, k):
 
 
 @reward_term
-def double_support(s, k):
-    """1 while both feet are on the ground: a stand that keeps its feet down instead of stepping in
-    place (a stand trained for stillness alone still lifted a foot 1.5-4.8 times a second)."""
-    return 1.0 if s.feet_contact[k, 0] and s.feet_contact[k, 1] else 0.0
-
-
-@reward_term
 def flight(s, k):
     """-1 while both feet are off the ground: walking has no flight phase (running and hopping do)."""
     return -1.0 if not s.feet_contact[k, 0] and not s.feet_contact[k, 1] else 0.0
@@ -331,11 +324,9 @@ STAND = {"upright": 1.0, "forward": 0.5, "time_alive": 1.0, "velocity": 1.0, "la
 #: (under env.height_threshold), the averaged velocities twice and a bonus for a pelvis at rest at
 #: each decision (stillness), for a stand that does not crouch and comes to rest after a walk.
 #: Without stillness such a stand held 99% of its height but stepped in place at 0.26 m/s, its
-#: averaged velocity half that (docs/results.md, "An upright stand beside the walk"); with it alone
-#: it still stepped, hence a bonus for both feet down (double_support). Trained beside the walk
-#: (joystick_stand.toml, ``multiskill.skill_env``).
-UPRIGHT_STAND = {**STAND, "height": 10.0, "velocity": 2.0, "lateral_velocity": 2.0, "stillness": 2.0,
-                 "double_support": 1.0}
+#: averaged velocity half that (docs/results.md, "An upright stand beside the walk"). Trained beside
+#: the walk (joystick_stand.toml, ``multiskill.skill_env``).
+UPRIGHT_STAND = {**STAND, "height": 10.0, "velocity": 2.0, "lateral_velocity": 2.0, "stillness": 2.0}
 #: The walk under a player's commands (joystick.toml): the walk's reward, and the turn rate tracked.
 #: Its velocity, forward and deviation terms are the walk's, measured along and across the commanded
 #: heading, so they also hold the biped to the turning path.
