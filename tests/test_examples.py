@@ -18,7 +18,7 @@ NUMBER = r"([-+]?\d+(?:\.\d+)?)"
 #: Each script's test below; a new script needs one (test_every_script_is_tested).
 TESTED = {"drop_biped.py", "pd_step_response.py", "train_stand_quickly.py", "walk_with_the_shipped_policy.py",
           "push_the_walker.py", "assisted_and_alone.py", "does_the_help_hold_it_up.py", "walk_backwards.py",
-          "train_your_own_walker.py"}
+          "train_your_own_walker.py", "how_still_is_the_stand.py"}
 
 
 def run(script, *args, expect_failure=False):
@@ -148,6 +148,16 @@ def test_walk_with_the_shipped_policy_walks_forward():
     forward, side, speed = numbers(rf"still walking at t 5\.0 s: {NUMBER} m forward, {NUMBER} m to the side, "
                                    rf"{NUMBER} m/s", out)
     assert 2.0 < forward < 7.0 and abs(side) < forward and 0.4 < speed < 1.4
+
+
+def test_how_still_is_the_stand_measures_the_shipped_stand():
+    out = run("how_still_is_the_stand.py", "--quick")
+    assert "2 agents, seconds 2-4, fell: 0" in out
+    rows = re.findall(rf"agent \d: pelvis {NUMBER} m high, speed {NUMBER} m/s, crept {NUMBER} m, {NUMBER} lift-offs "
+                      "a second", out)
+    assert len(rows) == 2
+    for height, speed, creep, lift_offs in (map(float, row) for row in rows):
+        assert 0.7 < height < 1.0 and 0.0 < speed < 0.6 and 0.0 <= creep < 1.5 and 0.0 <= lift_offs < 30.0
 
 
 def test_push_the_walker_control_stays_up_a_hard_push_topples():

@@ -324,8 +324,9 @@ STAND = {"upright": 1.0, "forward": 0.5, "time_alive": 1.0, "velocity": 1.0, "la
 #: (under env.height_threshold), the averaged velocities twice and a bonus for a pelvis at rest at
 #: each decision (stillness), for a stand that does not crouch and comes to rest after a walk.
 #: Without stillness such a stand held 99% of its height but stepped in place at 0.26 m/s, its
-#: averaged velocity half that (docs/results.md, "An upright stand beside the walk"). Trained beside
-#: the walk (joystick_stand.toml, ``multiskill.skill_env``).
+#: averaged velocity half that; with it, 96% and still 0.22 m/s, its feet tapping about ten times a
+#: second (docs/results.md, "A stand rewarded for keeping still"). Trained beside the walk
+#: (joystick_stand.toml, ``multiskill.skill_env``).
 UPRIGHT_STAND = {**STAND, "height": 10.0, "velocity": 2.0, "lateral_velocity": 2.0, "stillness": 2.0}
 #: The walk under a player's commands (joystick.toml): the walk's reward, and the turn rate tracked.
 #: Its velocity, forward and deviation terms are the walk's, measured along and across the commanded
