@@ -152,8 +152,8 @@ def losses_with(clipped_surrogate_loss, clipped_value_loss):
     """``ppo.ppo_losses`` with the two clipped terms computed by the given functions (Exercise 5.2):
     the same distribution, entropy, per-minibatch advantage normalisation and diagnostics."""
     def losses(model, obs, actions, old_log_probs, advantages, returns, old_values,
-               clip_epsilon=0.2, clip_value_loss=True, normalize_advantage=True):
-        dist = model.distribution(obs)
+               clip_epsilon=0.2, clip_value_loss=True, normalize_advantage=True, mean=None):
+        dist = model.distribution(obs, mean)  # mean: μ(obs) where the update has it (the mirror loss reads it too)
         log_probs = dist.log_prob(actions).sum(-1)
         entropy = dist.entropy().sum(-1).mean()
         if normalize_advantage:

@@ -221,7 +221,7 @@ def test_bench_train_json():
 
 def test_the_update_floor_counts_every_linear_layer_forward_and_backward():
     """6 B W per pass: a 1 x 8 network on the toy (4 inputs, 2 actions): actor 4x8 + 8x2 = 48 weights,
-    critic 4x8 + 8x1 = 40; one actor pass without the mirror loss, three with it."""
+    critic 4x8 + 8x1 = 40; one actor pass without the mirror loss, two with it."""
     from edubiped.bench.train import update_flops
     from edubiped.config import load_config
     from edubiped.envs.toy import PointMassVecEnv
@@ -236,7 +236,7 @@ def test_the_update_floor_counts_every_linear_layer_forward_and_backward():
         pass
 
     mirrored = PPOTrainer(PointMassVecEnv(4, skill="reach"), dict(config["ppo"], symmetry_weight=1.0), mirror=Mirror())
-    assert update_flops(mirrored) == 3 * (256 // 64) * 64 * 6 * (3 * 48 + 40)
+    assert update_flops(mirrored) == 3 * (256 // 64) * 64 * 6 * (2 * 48 + 40)  # the actor: its mean, then mirrored
 
 
 def test_short_training_on_the_biped(tmp_path):

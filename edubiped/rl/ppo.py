@@ -193,7 +193,8 @@ def ppo_losses(model, obs, actions, old_log_probs, advantages, returns, old_valu
     KL(π_old‖π), 37 details #12) and ``clip_fraction`` = share of samples with |ρ − 1| > ε.
     ``mean``: the actor's μ_θ(obs) where the caller computed it already (the mirror loss reads it too).
     """
-    dist = model.distribution(obs, mean)
+    # without a mean any model with distribution(obs) will do (the exercises give their own)
+    dist = model.distribution(obs) if mean is None else model.distribution(obs, mean)
     log_probs = dist.log_prob(actions).sum(-1)  # independent action dimensions: log-probs add up
     entropy = dist.entropy().sum(-1).mean()
     log_ratio = log_probs - old_log_probs
