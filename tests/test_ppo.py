@@ -125,6 +125,25 @@ def test_update_moves_toward_advantage_and_nan_keeps_good_weights():
     assert stats["nan_stopped"] == 0.0  # the optimiser is still usable
 
 
+def test_a_last_minibatch_of_one_sample_joins_the_one_before():
+    """A policy's steps in a multi-skill round are any number: with 2 x 32 + 1 of them the last
+    minibatch would hold one sample, whose advantage has no standard deviation (NaN): it is updated
+    with the minibatch before it instead, and the update runs to its end."""
+    torch.manual_seed(0)
+    model = ActorCritic(4, 2, num_layers=1, hidden_units=8)
+    g = torch.Generator().manual_seed(0)
+    n = 2 * 32 + 1
+    batch = {"obs": torch.randn(n, 4, generator=g), "actions": torch.randn(n, 2, generator=g),
+             "log_probs": torch.randn(n, generator=g), "advantages": torch.randn(n, generator=g),
+             "returns": torch.randn(n, generator=g), "values": torch.randn(n, generator=g)}
+    sizes = []
+    model.critic.register_forward_hook(lambda module, inputs, output: sizes.append(inputs[0].shape[0]))
+    stats = ppo_update(model, torch.optim.Adam(model.parameters(), lr=3e-4), batch, num_epoch=2, batch_size=32,
+                       generator=torch.Generator().manual_seed(0))
+    assert stats["nan_stopped"] == 0.0 and all(math.isfinite(v) for v in stats.values())
+    assert sizes == [32, 33] * 2
+
+
 def test_normalizer_matches_numpy():
     rng = np.random.default_rng(0)
     data = rng.normal(3.0, 2.0, (1000, 3)).astype(np.float32)

@@ -266,7 +266,10 @@ def ppo_update(model, optimizer, batch, num_epoch=3, batch_size=2048, clip_epsil
     parameters = [p for group in optimizer.param_groups for p in group["params"]]
     for _ in range(num_epoch):
         permutation = torch.randperm(size, generator=generator).to(device)
-        for index in permutation.split(batch_size):
+        minibatches = list(permutation.split(batch_size))
+        if len(minibatches) > 1 and len(minibatches[-1]) < 2:  # one sample has no advantage std (NaN, which
+            minibatches[-2:] = [torch.cat(minibatches[-2:])]  # stopped the update): it joins the one before
+        for index in minibatches:
             obs = batch["obs"][index]
             # μ(s) once for both losses that read it: the actor's forward and backward pass of the
             # minibatch once, not twice (the update 25% faster on walk.toml's shapes)
