@@ -245,7 +245,7 @@ def test_the_update_runs_the_actor_once_per_minibatch_for_both_losses_with_the_s
                            batch["values"], mean=mean)
         loss = terms["policy_loss"] + 4.0 * symmetry_loss(model, obs, mirrored, perm, sign, mean=mean)
         loss.backward()
-        gradients.append((float(loss), [p.grad.clone() for p in model.parameters() if p.grad is not None]))
+        gradients.append((float(loss.detach()), [p.grad.clone() for p in model.parameters() if p.grad is not None]))
     (separate, separate_grads), (shared, shared_grads) = gradients
     assert shared == pytest.approx(separate, rel=1e-6)
     assert all(torch.allclose(a, b, rtol=1e-5, atol=1e-7) for a, b in zip(separate_grads, shared_grads))
