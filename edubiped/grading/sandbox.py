@@ -129,30 +129,27 @@ def preload(extra, folders):
     return failed
 
 
-#: numba's modules that its compiler imports only when it first compiles, and that a test, a
-#: developer tool or another GPU's target needs: everything else of numba is imported before the
-#: privileges go, so that a compiled function called with new argument types compiles as ``nobody``.
+#: numba's packages that no compilation for the CPU imports (its tests, developer tools, the GPU
+#: target): ``preload_numba_compiler`` imports all the others.
 NUMBA_NOT_PRELOADED = ("numba.cuda", "numba.tests", "numba.testing", "numba.pycc", "numba.scripts", "numba.__main__",
                        "numba.runtests")
 
 
 def preload_numba_compiler():
     """Where numba is imported: the rest of numba (its compiler imports its typing and lowering
-    modules on the first compilation, from files the unprivileged user may not read). About a second;
-    the names that failed."""
+    modules on the first compilation, from files the unprivileged user may not read), so that a
+    compiled function called with new argument types compiles as ``nobody``. About a second."""
     if "numba" not in sys.modules:
-        return []
+        return
     import pkgutil
 
-    failed = []
     for module in pkgutil.walk_packages(sys.modules["numba"].__path__, "numba."):
         if any(module.name == skip or module.name.startswith(skip + ".") for skip in NUMBA_NOT_PRELOADED):
             continue
         try:
             importlib.import_module(module.name)
-        except Exception:  # noqa: BLE001 - an optional backend this installation lacks
-            failed.append(module.name)
-    return failed
+        except Exception:  # noqa: BLE001 - an optional backend this installation lacks (gdb, TBB)
+            pass
 
 
 def student_imports_all(folders):
