@@ -72,6 +72,8 @@ PPO_KEYS = {
     "num_epoch": (int, 3, _positive, "an int > 0"),
     "learning_rate": (float, 3.0e-4, _positive, "a float > 0"),
     "learning_rate_schedule": (str, "linear", lambda s: s in ("linear", "constant"), '"linear" or "constant"'),
+    "learning_rate_warmup": (int, 0, lambda x: x >= 0, "an int ≥ 0 (env steps over which the learning rate "
+                             "grows linearly to its schedule's; 0 = none)"),
     "time_horizon": (int, 1000, _positive, "an int > 0 (steps per agent before a segment is cut)"),
     "max_steps": (int, 1_000_000, _positive, "an int > 0 (total env steps)"),
     "beta": (float, 5.0e-3, _non_negative, "a float ≥ 0 (entropy bonus)"),

@@ -5,8 +5,9 @@
 A few agents of the stand skill from the ready stance, no pushes, unassisted and deterministic (the
 policy's mean), in an env with the policy's own gait clock and turn input. For each agent, from the
 second 2 s on: the pelvis' mean horizontal speed (the acceptance's "mean |velocity|", which asks for
-under 0.05 m/s), its net displacement, and the feet's lift-offs a second (a foot whose contact goes
-from down to up; standing still is 0). --policy takes a run folder or a .pt with a stand policy
+under 0.05 m/s), its net displacement, the feet's lift-offs a second (a foot whose contact goes
+from down to up; standing still is 0) and how much the actions change from one decision to the next
+(mean (Δa)² over the joints, the action_rate reward term unsigned). --policy takes a run folder or a .pt with a stand policy
 (default: the shipped stand).
 
 What you should see with the shipped stand: a pelvis at about 0.85 m (a crouch), moving at
@@ -43,18 +44,22 @@ def main():
     env = unassisted_env("stand", args.agents, args.seconds, config=config, skills=("stand",))
     obs, info = env.reset(seed=0)
     dt, settle = env.control_dt, round(SETTLE_SECONDS / env.control_dt)
-    speed, lift_offs = np.zeros(args.agents), np.zeros(args.agents)
+    speed, lift_offs, change = np.zeros(args.agents), np.zeros(args.agents), np.zeros(args.agents)
     start = feet = None
+    previous = np.zeros((args.agents, env.single_action_space.shape[0]))  # the env's a_prev at a start
     steps = round(args.seconds / dt)
     for step in range(steps):
-        obs, _, terminated, truncated, info = env.step(policy(obs))
+        actions = np.clip(policy(obs), -1.0, 1.0)
+        obs, _, terminated, truncated, info = env.step(actions)
         down = obs[:, OBSERVATION_SLICES["ground_contact"]][:, FEET] > 0.5
         if step == settle:
             start, feet = info["pelvis_position"][:, :2].copy(), down
         elif step > settle:
             speed += np.hypot(*info["pelvis_velocity"][:, :2].T)
             lift_offs += np.sum(feet & ~down, axis=1)
+            change += np.mean((actions - previous) ** 2, axis=1)  # the action_rate reward term, unsigned
             feet = down
+        previous = actions
         if np.any(terminated | truncated):
             break
     counted = max(step - settle, 1)
@@ -62,7 +67,8 @@ def main():
     print(f"{args.agents} agents, seconds {SETTLE_SECONDS:g}-{(step + 1) * dt:.0f}, fell: {int(np.sum(terminated))}")
     for k in range(args.agents):
         print(f"agent {k}: pelvis {info['pelvis_position'][k, 2]:.3f} m high, speed {speed[k] / counted:.3f} m/s, "
-              f"crept {creep[k]:.2f} m, {lift_offs[k] / (counted * dt):.1f} lift-offs a second")
+              f"crept {creep[k]:.2f} m, {lift_offs[k] / (counted * dt):.1f} lift-offs a second, "
+              f"mean (Δa)² {change[k] / counted:.4f}")
     env.close()
 
 

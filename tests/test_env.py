@@ -183,6 +183,33 @@ def test_the_stillness_term_is_the_pelvis_speed_the_observation_shows():
     assert max(charged) > 0.1  # the pushes moved it: the bonus is not 1 throughout
 
 
+def test_the_action_rate_term_charges_the_change_of_the_clipped_actions_since_the_last_decision():
+    """action_rate = -mean((a - a_prev)²) over the 14 joints, a the clipped actions; a_prev is 0 (the
+    middle of the ranges) at an episode's start, also after an autoreset of the vector env."""
+    env = BipedEnv(config={"skill": "stand", "reward": {"action_rate": 1.0}})
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    previous = np.zeros(14)
+    for _ in range(5):
+        actions = rng.uniform(-1.5, 1.5, 14)  # beyond the range, clipped to [-1, 1] first
+        _, reward, _, _, info = env.step(actions)
+        expected = -np.mean((np.clip(actions, -1, 1) - previous) ** 2)
+        assert info["reward_terms"]["action_rate"] == pytest.approx(expected, abs=1e-6) == reward  # float32 reward
+        previous = np.clip(actions, -1, 1)
+    _, reward, _, _, _ = env.step(previous)
+    assert reward == 0.0  # the same actions again: no change
+    env.reset(seed=1)
+    _, reward, _, _, _ = env.step(np.full(14, 0.5))
+    assert reward == pytest.approx(-0.25)  # from 0 after a reset, not from the last episode's actions
+
+    vec = BipedVecEnv(num_agents=2, config={"skill": "stand", "reward": {"action_rate": 1.0},
+                                            "termination_height": 2.0})  # every decision ends the episode
+    vec.reset(seed=0)
+    for _ in range(2):
+        _, reward, terminated, _, _ = vec.step(np.full((2, 14), 0.5))
+        assert terminated.all() and reward == pytest.approx(-0.25)  # each from a fresh start
+
+
 def test_each_termination_rule():
     # torso tilt: pull the torso forward hard
     env = BipedEnv(config={"termination_angle": 10.0, "terminate_on_contact": False, "termination_height": 0.0})

@@ -236,6 +236,21 @@ def test_a_linear_sigma_schedule_sets_the_noise_and_is_not_trained():
     assert float(learned.model.log_std.detach()[0]) != -1.0  # the default: σ a trained parameter
 
 
+def test_a_learning_rate_warmup_grows_the_first_rounds_learning_rate_to_its_schedule():
+    """lr = lr0 (1 - n / N) min(1, (n + B) / W): the rounds' learning rates, logged in metrics, at
+    n = 0, 256, ... with B = 256 and W = 768 grow over three rounds, then follow the linear decay;
+    without a warm-up (the default) the first round has all of it."""
+    ppo = small_ppo(buffer_size=256, batch_size=64, max_steps=1536, learning_rate=1e-3, learning_rate_warmup=768)
+    trainer = PPOTrainer(PointMassVecEnv(4, seed=0), ppo, seed=0)
+    rates = []
+    while not trainer.done():
+        rates.append(trainer.train_one_update()["learning_rate"])
+    decay = [1 - n / 1536 for n in range(0, 1536, 256)]
+    assert np.allclose(rates, [1e-3 * d * min(1, (n + 1) / 3) for n, d in enumerate(decay)])
+    plain = PPOTrainer(PointMassVecEnv(4, seed=0), small_ppo(buffer_size=256, batch_size=64), seed=0)
+    assert plain.train_one_update()["learning_rate"] == 1e-3
+
+
 def test_same_seed_same_numbers():
     """Two trainings in this process, on this machine: equal on any CPU (never compared with numbers
     recorded on another CPU)."""

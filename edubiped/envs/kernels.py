@@ -257,10 +257,11 @@ def finish_agents_parallel_kernel(n_chunks, tree_fields, rules_fields, out_field
 
 
 @njit(cache=True)
-def reward_kernel(rules_fields, out_fields, actions, target, turn, pose, episode_return, agent_skill):
+def reward_kernel(rules_fields, out_fields, actions, previous_actions, target, turn, pose, episode_return, agent_skill):
     """The reward of every agent for the decision ``finish_agents_kernel`` judged, by the reward
     composition of its active skill (``edubiped.envs.rewards``; 0 for a blown-up agent), written to
-    ``out`` and added to ``episode_return``. Returns how many agents' episodes ended."""
+    ``out`` and added to ``episode_return``; then ``actions`` become the ``previous_actions`` of the
+    next decision. Returns how many agents' episodes ended."""
     rules, out = DecisionRules(*rules_fields), DecisionOutput(*out_fields)
     state = rewards.RewardState(
         average_velocity=out.average_velocity, target_velocity=target, yaw_rate=out.yaw_rate, turn_rate=turn,
@@ -269,7 +270,7 @@ def reward_kernel(rules_fields, out_fields, actions, target, turn, pose, episode
         pelvis_speed=out.pelvis_speed, feet_contact=out.feet_contact, touchdown_alternates=out.touchdown_alternates,
         touchdown_air_time=out.touchdown_air_time, swing_seconds=rules.swing_seconds, gait_period=rules.gait_period,
         cadence_exponent=rules.cadence_exponent,
-        hip_pitch_velocity=out.hip_pitch_velocity, actions=actions, time_alive=out.time, clock_phase=out.clock_phase,
+        hip_pitch_velocity=out.hip_pitch_velocity, actions=actions, previous_actions=previous_actions, time_alive=out.time, clock_phase=out.clock_phase,
         terminated=out.fell, height_threshold=rules.height_threshold, episode_seconds=rules.episode_seconds)
     reward, weighted = out.reward, out.weighted_terms
     rewards.skill_weighted_sum(rules.term_positions, rules.skill_term_rows, rules.skill_term_weights,
@@ -279,6 +280,8 @@ def reward_kernel(rules_fields, out_fields, actions, target, turn, pose, episode
             reward[k] = 0.0
             weighted[:, k] = 0.0
         episode_return[k] += reward[k]
+        for j in range(actions.shape[1]):
+            previous_actions[k, j] = actions[k, j]
     ended = 0
     for k in range(reward.shape[0]):
         ended += out.done[k]

@@ -45,6 +45,7 @@ class RewardState(NamedTuple):
     touchdown_air_time: np.ndarray  # (N, 2) s: left, right foot's time in the air if it touched down now, else 0
     hip_pitch_velocity: np.ndarray  # (N, 2) rad/s: left, right hip pitch rates
     actions: np.ndarray  # (N, nu) in [-1, 1]
+    previous_actions: np.ndarray  # (N, nu) the decision before's actions (0, the middle of each range, at a start)
     time_alive: np.ndarray  # (N,) s since the episode began
     clock_phase: np.ndarray  # (N,) the gait clock's phase φ in [0, 1) (gait_phase; 0 at the start or a switch)
     terminated: np.ndarray  # (N,) bool: ended early this step (fell)
@@ -69,6 +70,7 @@ def standing_state(n, **fields):
         pelvis_speed=np.zeros(n),
         feet_contact=np.ones((n, 2), bool), touchdown_alternates=np.zeros(n, bool),
         touchdown_air_time=np.zeros((n, 2)), hip_pitch_velocity=np.zeros((n, 2)), actions=np.zeros((n, 14)),
+        previous_actions=np.zeros((n, 14)),
         time_alive=np.zeros(n), clock_phase=np.zeros(n), terminated=np.zeros(n, bool), height_threshold=0.8,
         episode_seconds=30.0, swing_seconds=0.4, gait_period=0.0, cadence_exponent=0.0)
     unknown = set(fields) - set(state)
@@ -247,6 +249,22 @@ def effort(s, k):
 
 
 @reward_term
+def action_rate(s, k):
+    """-mean((a - a_prev)²) over the actuated joints: the actions' change since the last decision.
+
+    a_prev is the last decision's actions (0, the middle of each joint's range, at an episode's
+    start); a change moves the joint's PD target by the same share of its range. A stand rewarded for keeping still learned to tap its feet at the decision rate (about ten
+    lift-offs a second): each tap moves its targets and back between two decisions, which this
+    charges and a still stand does not pay. Rudin et al. 2022's action-rate penalty, as a mean over
+    the joints like the effort term."""
+    total = 0.0
+    for j in range(s.actions.shape[1]):
+        change = s.actions[k, j] - s.previous_actions[k, j]
+        total += change * change
+    return -total / s.actions.shape[1]
+
+
+@reward_term
 def joints_at_limit(s, k):
     """-D_l = -(fraction of actions with |a| > 0.95): joints driven to their range's end."""
     at_limit = 0
@@ -321,13 +339,16 @@ WALK = {**{name: weight for name, weight in PAPER_WALK.items() if name != "phase
 STAND = {"upright": 1.0, "forward": 0.5, "time_alive": 1.0, "velocity": 1.0, "lateral_velocity": 1.0,
          "effort": 0.05, "height": 1.0, "termination": 1.0}
 #: The stand held upright and still: the stand's terms with the height charged ten times as much
-#: (under env.height_threshold), the averaged velocities twice and a bonus for a pelvis at rest at
-#: each decision (stillness), for a stand that does not crouch and comes to rest after a walk.
-#: Without stillness such a stand held 99% of its height but stepped in place at 0.26 m/s, its
-#: averaged velocity half that; with it, 96% and still 0.22 m/s, its feet tapping about ten times a
-#: second (docs/results.md, "A stand rewarded for keeping still"). Trained beside the walk
-#: (joystick_stand.toml, ``multiskill.skill_env``).
-UPRIGHT_STAND = {**STAND, "height": 10.0, "velocity": 2.0, "lateral_velocity": 2.0, "stillness": 2.0}
+#: (under env.height_threshold), the averaged velocities twice, a bonus for a pelvis at rest at
+#: each decision (stillness) and a cost on the actions' change (action_rate), for a stand that does
+#: not crouch and comes to rest after a walk. Without stillness such a stand held 99% of its height
+#: but stepped in place at 0.26 m/s, its averaged velocity half that; with it, 96% and still
+#: 0.22 m/s, its feet tapping about ten times a second, its actions changing by a mean (Δa)² of
+#: 0.37-0.41 a decision (the shipped stand's 0.10-0.17; docs/results.md, "A stand rewarded for
+#: keeping still"): weighted 2, such chatter costs about 0.8 a decision, σ = 0.08 noise 0.03.
+#: Trained beside the walk (joystick_stand.toml, ``multiskill.skill_env``).
+UPRIGHT_STAND = {**STAND, "height": 10.0, "velocity": 2.0, "lateral_velocity": 2.0, "stillness": 2.0,
+                 "action_rate": 2.0}
 #: The walk under a player's commands (joystick.toml): the walk's reward, and the turn rate tracked.
 #: Its velocity, forward and deviation terms are the walk's, measured along and across the commanded
 #: heading, so they also hold the biped to the turning path.

@@ -62,10 +62,11 @@ AgentState = namedtuple("AgentState", (
     "start_x",         # (N,) pelvis x at the episode's start, for the distance walked
     "skill_shares",    # (N, skills, 4) each skill's share of the episode: time, distance, return, ∫ v̂ dt
     "last_x",          # (N,) pelvis x at the last decision, for the distance of one decision
+    "previous_actions",  # (N, nu) the last decision's actions, clipped (the action_rate term); 0 at a start
 ))
 
 
-def agent_state(n, window, observation_size, skills, start_skill):
+def agent_state(n, window, observation_size, skills, start_skill, nu):
     """A fresh ``AgentState`` of ``n`` agents, all in skill ``start_skill``."""
     return AgentState(
         agent_skill=np.full(n, start_skill, np.int64), history=np.zeros((n, window + 1, 2)),
@@ -74,7 +75,7 @@ def agent_state(n, window, observation_size, skills, start_skill):
         last_touchdown=np.full(n, -1), feet_before=np.zeros((n, 2), bool),
         foot_air_time=np.zeros((n, 2)), push_left=np.zeros(n), next_push=np.zeros(n),
         obs=np.zeros((n, observation_size), np.float32), pose=np.zeros((n, POSE_SIZE)), start_x=np.zeros(n),
-        skill_shares=np.zeros((n, skills, 4)), last_x=np.zeros(n))
+        skill_shares=np.zeros((n, skills, 4)), last_x=np.zeros(n), previous_actions=np.zeros((n, nu)))
 
 
 class BipedVecEnv:
@@ -140,7 +141,7 @@ class BipedVecEnv:
         self.action_space = gymnasium.vector.utils.batch_space(self.single_action_space, self.num_envs)
         n = self.num_envs
         self.state = agent_state(n, self._rules.window, self.observation_size, len(self.skills),
-                                 skills.index(self.skill))
+                                 skills.index(self.skill), self.model.nu)
         self._actions = np.zeros((n, self.model.nu))  # this decision's actions, clipped to [-1, 1]
         self._push_due = np.zeros(n, bool)
         self._start_noise = np.zeros((n, 2, len(self._joint_dofs)))  # joint angles, rates at reset
@@ -285,6 +286,7 @@ class BipedVecEnv:
                        self.state.pose)
         self.state.start_x[agents] = self.state.last_x[agents] = scene.q[agents, 0]
         self.state.skill_shares[agents] = 0.0
+        self.state.previous_actions[agents] = 0.0  # the PD targets restart at the middle of their ranges
         self.state.switch_step[agents] = NO_SWITCH
 
     def reset(self, seed=None, options=None):
@@ -338,8 +340,9 @@ class BipedVecEnv:
             self._compiled(finish_agents_kernel, 0, self.num_envs, *agents_args)
         else:
             self._compiled(finish_agents_parallel_kernel, min(threads, self.num_envs), *agents_args)
-        n_done = self._compiled(reward_kernel, self._rules_fields, self._out_fields, self._actions, self.state.target,
-                                self.state.turn, self.state.pose, self.state.episode_return, self.state.agent_skill)
+        n_done = self._compiled(reward_kernel, self._rules_fields, self._out_fields, self._actions,
+                                self.state.previous_actions, self.state.target, self.state.turn, self.state.pose,
+                                self.state.episode_return, self.state.agent_skill)
         help_cost = assistance.charge(out.reward, self.state.episode_return, self.state.agent_skill) if assistance.enabled else None
         if assistance.enabled and len(self.skills) > 1:
             x = self.state.pose[:, POSE.pelvis_position]

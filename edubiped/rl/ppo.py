@@ -371,10 +371,20 @@ class Learner:
         self.updates = 0
 
     def learning_rate(self, env_steps, max_steps):
-        """Linear decay to 0 over the run's ``max_steps`` (37 details #4), or constant."""
+        """The learning rate of the round after ``env_steps``: linear decay to 0 over the run's
+        ``max_steps`` (37 details #4), or constant; times min(1, (env_steps + buffer_size) / W) over
+        the first W = ``learning_rate_warmup`` env steps (the first round at buffer_size / W of it).
+
+        The warm-up is for a run that starts from a trained policy: a fresh Adam takes steps of
+        about the learning rate in every weight from its first update on, where the trained
+        policy's run had brought it down to 0, and with σ narrow (0.08) that moved the walk's
+        actions by a KL of 10.9 in the first round of its fine-tune (docs/results.md)."""
         lr = self.ppo["learning_rate"]
         if self.ppo["learning_rate_schedule"] == "linear":
             lr *= max(1.0 - env_steps / max_steps, 0.0)
+        warmup = self.ppo.get("learning_rate_warmup", 0)
+        if warmup > 0:
+            lr *= min(1.0, (env_steps + self.ppo["buffer_size"]) / warmup)
         return lr
 
     def sync_rollout_model(self):

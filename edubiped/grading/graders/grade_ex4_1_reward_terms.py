@@ -17,6 +17,7 @@ def _state(rng, n=16):
         pelvis_speed=rng.uniform(0, 1, n),
         feet_contact=rng.random((n, 2)) < 0.5, touchdown_alternates=rng.random(n) < 0.5,
         hip_pitch_velocity=rng.normal(size=(n, 2)) * 4, actions=rng.uniform(-1, 1, (n, 14)),
+        previous_actions=rng.uniform(-1, 1, (n, 14)),
         time_alive=rng.uniform(0, 10, n), clock_phase=rng.uniform(0, 1, n), terminated=rng.random(n) < 0.2,
         height_threshold=float(rng.uniform(0.6, 0.9)), episode_seconds=10.0,
         touchdown_air_time=rng.uniform(0, 1, (n, 2)) * (rng.random((n, 2)) < 0.3), swing_seconds=0.4,
