@@ -252,3 +252,31 @@ def test_short_training_on_the_biped(tmp_path):
     result = runner.invoke(main, ["evaluate", "b", "--results-dir", str(tmp_path), "--episodes", "1", "--json"])
     assert result.exit_code == 0, result.output
     assert json.loads(result.output)["mean_forward_speed"] is not None
+
+
+def test_bench_walker_finds_the_first_checkpoint_that_walks_alone(tmp_path):
+    """A joystick run started from the shipped walk (its weights kept: a learning rate of 1e-12) walks
+    at its first checkpoint, 5 of 5; an untrained small walk run does not; a folder without step
+    checkpoints is one line."""
+    runner = CliRunner()
+    common = ["--results-dir", str(tmp_path), "--set", "ppo.buffer_size=256", "--set", "ppo.batch_size=128",
+              "--set", "run.torch_threads=1", "--set", "run.checkpoint_interval=256", "--num-agents", "4",
+              "--max-steps", "512"]
+    result = runner.invoke(main, ["train", "joystick", "--run-id", "shipped", "--initialize-from",
+                                  "edubiped/policies/walk.pt", "--set", "ppo.learning_rate=1e-12", *common],
+                           catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    result = runner.invoke(main, ["train", "walk", "--run-id", "fresh", "--set", "ppo.num_layers=1",
+                                  "--set", "ppo.hidden_units=16", *common], catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    result = runner.invoke(main, ["bench", "walker", str(tmp_path / "shipped"), str(tmp_path / "fresh"), "--json"])
+    assert result.exit_code == 0, result.output
+    shipped, fresh = json.loads(result.output)
+    assert shipped["env_steps"] == 256 and shipped["checked"][0]["walked"] == 5 and not shipped["upper_bound"]
+    assert shipped["minutes"] == pytest.approx(read_metrics(tmp_path / "shipped")[0]["wall_seconds"] / 60)
+    assert all(0.8 <= v <= 1.2 for v in shipped["checked"][0]["speeds"])
+    assert fresh["env_steps"] is None and [c["walked"] for c in fresh["checked"]] == [0, 0]
+    table = runner.invoke(main, ["bench", "walker", str(tmp_path / "fresh")]).output
+    assert "none of 2 checkpoints walks" in table
+    result = runner.invoke(main, ["bench", "walker", str(tmp_path)])
+    assert result.exit_code == 1 and "no checkpoints/step_<N>.pt" in result.output and "Traceback" not in result.output

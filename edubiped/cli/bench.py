@@ -1,4 +1,4 @@
-"""`edubiped bench physics|env|train|render`: the figures in docs/performance.md (the work is in
+"""`edubiped bench physics|env|train|walker|render`: the figures in docs/performance.md (the work is in
 ``edubiped.bench``)."""
 import json
 
@@ -65,6 +65,21 @@ def register(main, bench):
                    "of a matrix product of its shapes")
 
 
+
+    @bench.command("walker")
+    @click.argument("runs", nargs=-1, required=True, type=click.Path(exists=True, file_okay=False))
+    @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+    def bench_walker(runs, as_json):
+        """Time to a walker: env steps and minutes of training to each RUN's first step checkpoint that
+        walks alone (4 of 5 unassisted episodes of 30 s at 1 m/s without a fall, at 0.8-1.2 m/s).
+
+        Train with --set run.keep_checkpoints=100 to keep every checkpoint; a run that pruned the
+        early ones gives an upper bound (marked ≤)."""
+        from edubiped.bench.walker import time_to_walker, walker_table
+
+        with one_line_errors():
+            results = [time_to_walker(run, echo=(lambda _: None) if as_json else click.echo) for run in runs]
+        click.echo(json.dumps(results) if as_json else walker_table(results))
 
     @bench.command("render")
     @click.option("--frames", type=int, default=60, show_default=True, help="Frames timed per scene.")

@@ -83,8 +83,15 @@ def apply_threads(config):
     return min(run["rollout_threads"], threads) if threads else run["rollout_threads"]
 
 
+def step_checkpoints(checkpoint_dir):
+    """The ``step_<N>.pt`` files of a run's checkpoints folder, as (N, path), oldest first."""
+    steps = [(int(path.stem.split("_")[1]), path) for path in Path(checkpoint_dir).glob("step_*.pt")
+             if path.stem.split("_")[1].isdigit()]
+    return sorted(steps)
+
+
 def prune_step_checkpoints(checkpoint_dir, keep):
     """Delete all but the newest ``keep`` ``step_<N>.pt`` files (``latest.pt`` and ``best.pt`` stay)."""
-    steps = sorted(Path(checkpoint_dir).glob("step_*.pt"), key=lambda path: int(path.stem.split("_")[1]))
+    steps = [path for _, path in step_checkpoints(checkpoint_dir)]
     for path in steps[:max(len(steps) - keep, 0)]:
         path.unlink()

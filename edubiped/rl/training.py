@@ -275,6 +275,29 @@ def train_run(config, run_dir, resume=False, initialize_from=None, echo=print, m
 
 
 # -- evaluation ------------------------------------------------------------------------------------
+def checkpoint_episodes(run_dir, checkpoint="latest", episodes=10, seed=1, num_agents=None, deterministic=True,
+                        env_changes=None, on_step=None):
+    """``episodes`` unassisted episodes of a run's checkpoint in an env of its configuration (its
+    ``[env]`` changed by ``env_changes``): (the policy, then ``run_episodes``' records, totals and
+    gait figures)."""
+    run_dir = Path(run_dir)
+    config = load_run_config(run_dir)
+    if env_changes:
+        config = {**config, "env": {**config["env"], **env_changes}}
+    policy = load_policy(run_dir, checkpoint)
+    env = make_env(config, seed=seed, num_agents=num_agents or min(config["env"]["num_agents"], episodes),
+                   assisted=False)  # always unassisted: what the policy does alone
+    check_compatible({"obs_dim": policy.obs_dim, "act_dim": policy.act_dim, "skill": policy.skill},
+                     env.single_observation_space.shape[0], env.single_action_space.shape[0],
+                     config["env"]["skill"], path=policy.metadata["path"])
+    max_decisions = 1_000_000 // env.num_envs + 1000  # a safety net for envs whose episodes never end
+    records, totals, gait = run_episodes(env, lambda obs: policy.act(obs, deterministic), seed,
+                                         gait=hasattr(env, "scene"), episodes=episodes, decisions=max_decisions,
+                                         on_step=on_step)
+    env.close()
+    return policy, records, totals, gait
+
+
 def evaluate_run(run_dir, episodes=10, seed=1, checkpoint="latest", num_agents=None, deterministic=True,
                  progress=None):
     """Run the policy for ``episodes`` episodes, unassisted (``edubiped.rl.evaluation.run_episodes``:
@@ -287,14 +310,6 @@ def evaluate_run(run_dir, episodes=10, seed=1, checkpoint="latest", num_agents=N
     the gait figures of the biped's episodes (``edubiped.biped.gait``: pelvis height, flight, strides
     per second, phase, symmetry, effort).
     """
-    run_dir = Path(run_dir)
-    config = load_run_config(run_dir)
-    policy = load_policy(run_dir, checkpoint)
-    env = make_env(config, seed=seed, num_agents=num_agents or min(config["env"]["num_agents"], episodes),
-                   assisted=False)  # always unassisted: what the policy does alone
-    check_compatible({"obs_dim": policy.obs_dim, "act_dim": policy.act_dim, "skill": policy.skill},
-                     env.single_observation_space.shape[0], env.single_action_space.shape[0],
-                     config["env"]["skill"], path=policy.metadata["path"])
     if progress is not None:
         progress.start(total=episodes)
     ended = [0]
@@ -304,16 +319,13 @@ def evaluate_run(run_dir, episodes=10, seed=1, checkpoint="latest", num_agents=N
         if progress is not None and done.any():
             progress.update(min(ended[0], episodes))
 
-    max_decisions = 1_000_000 // env.num_envs + 1000  # a safety net for envs whose episodes never end
-    records, totals, gait = run_episodes(env, lambda obs: policy.act(obs, deterministic), seed,
-                                         gait=hasattr(env, "scene"), episodes=episodes, decisions=max_decisions,
-                                         on_step=count)
-    env.close()
+    policy, records, totals, gait = checkpoint_episodes(run_dir, checkpoint, episodes, seed, num_agents,
+                                                        deterministic, on_step=count)
     whole = ~records["cut"]
     k = int(whole.sum())
     mean = lambda name: float(np.mean(records[name][whole])) if k else float("nan")  # noqa: E731
     return {
-        "run": run_dir.name,
+        "run": Path(run_dir).name,
         "checkpoint": policy.metadata["path"],
         "env_steps_trained": policy.metadata["env_steps"],
         "assisted": False,  # evaluation never uses the Balance Assistant
