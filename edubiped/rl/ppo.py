@@ -461,13 +461,13 @@ def collect_rollout(env, policies, state, num_steps, time_horizon, generator, ga
     N = env.num_envs
     obs_dim = state.obs.shape[1]
     act_dim = policies[0].rollout_model.log_std.shape[0]
-    raw_obs = torch.zeros(num_steps, N, obs_dim)
-    means = torch.zeros(num_steps, N, act_dim)
-    actions = torch.zeros(num_steps, N, act_dim)
-    rewards = torch.zeros(num_steps, N)
-    owners = torch.zeros(num_steps, N, dtype=torch.long)
-    terminated = torch.zeros(num_steps, N, dtype=torch.bool)
-    segment_ends = torch.zeros(num_steps, N, dtype=torch.bool)
+    # The grid is written step by step into NumPy arrays, which the returned tensors share
+    # (torch.from_numpy): a row written through NumPy costs about a microsecond, through torch
+    # indexing several, and a round of the walk writes some 10,000 rows.
+    raw_obs, means, actions = (np.zeros((num_steps, N, width), np.float32) for width in (obs_dim, act_dim, act_dim))
+    rewards = np.zeros((num_steps, N), np.float32)
+    owners = np.zeros((num_steps, N), np.int64)
+    terminated, segment_ends = np.zeros((num_steps, N), bool), np.zeros((num_steps, N), bool)
     discounted_returns = np.zeros((num_steps, N))
     forward_velocity = np.zeros((num_steps, N))
     bootstrap_obs, bootstrap_index = [], []  # V(s_{t+1}) of these, by the policy that acted at t
@@ -477,11 +477,11 @@ def collect_rollout(env, policies, state, num_steps, time_horizon, generator, ga
 
     for t in range(num_steps):
         obs = torch.from_numpy(state.obs)
-        raw_obs[t] = obs
+        raw_obs[t] = state.obs
         owner = state.owner.copy()
-        owners[t] = torch.from_numpy(owner)
+        owners[t] = owner
         noise = torch.randn((N, act_dim), generator=generator)
-        in_play = np.unique(owner)
+        in_play = np.unique(owner) if steering is not None else (0,)  # without steering every agent is policy 0's
         if len(in_play) == 1:  # every agent with one policy: one pass, no gathers
             policy = policies[in_play[0]]
             mean = policy.rollout_model.actor_mean(policy.normalizer.normalize(obs))
@@ -493,14 +493,14 @@ def collect_rollout(env, policies, state, num_steps, time_horizon, generator, ga
                 policy = policies[p]
                 mean[rows] = policy.rollout_model.actor_mean(policy.normalizer.normalize(obs[rows]))
                 action[rows] = mean[rows] + stds[p] * noise[rows]
-        means[t] = mean
-        actions[t] = action
+        means[t] = mean.numpy()
+        actions[t] = action.numpy()
         next_obs, reward, term, trunc, info = env.step(action.clamp(-1.0, 1.0).numpy())
-        rewards[t] = torch.from_numpy(np.asarray(reward, dtype=np.float32))
+        rewards[t] = reward
         term = np.asarray(term, dtype=bool)
         trunc = np.asarray(trunc, dtype=bool) & ~term
         done = term | trunc
-        terminated[t] = torch.from_numpy(term)
+        terminated[t] = term
         next_obs = np.asarray(next_obs, dtype=np.float32)
         changed = handed_over = np.zeros(N, dtype=bool)
         if steering is not None:  # new commands or skills, maybe another policy: no reset
@@ -516,7 +516,7 @@ def collect_rollout(env, policies, state, num_steps, time_horizon, generator, ga
         state.segment_length += 1
         horizon_cut = state.segment_length >= time_horizon
         ended = done | handed_over | horizon_cut
-        segment_ends[t] = torch.from_numpy(ended)
+        segment_ends[t] = ended
         state.segment_length[ended] = 0
         # bootstrap truncated episodes from V(final_obs), not from the reset obs; changed agents from
         # s_{t+1} as the policy that acted saw it
@@ -529,8 +529,11 @@ def collect_rollout(env, policies, state, num_steps, time_horizon, generator, ga
             bootstrap_obs.append(seen)
             bootstrap_index.append(t * N + rows)
 
-        for name, value in info.get("reward_terms", {}).items():
-            term_sums[name] = term_sums.get(name, 0.0) + float(np.sum(value))
+        for name, value in info.get("reward_terms", {}).items():  # summed per agent; over agents at the end
+            if name in term_sums:
+                term_sums[name] += value
+            else:
+                term_sums[name] = np.array(value, dtype=np.float64)
         if "_episode" in info and np.any(info["_episode"]):
             mask = np.asarray(info["_episode"], dtype=bool)
             episode_returns.extend(np.asarray(info["episode"]["r"])[mask].tolist())
@@ -538,8 +541,10 @@ def collect_rollout(env, policies, state, num_steps, time_horizon, generator, ga
         if "fell" in info:
             falls += int(np.sum(info["fell"]))
         if "pelvis_velocity" in info:
-            forward_velocity[t] = np.asarray(info["pelvis_velocity"])[:, 0]
+            forward_velocity[t] = info["pelvis_velocity"][:, 0]
 
+    raw_obs, means, actions, rewards, owners, terminated, segment_ends = (
+        torch.from_numpy(a) for a in (raw_obs, means, actions, rewards, owners, terminated, segment_ends))
     segment_ends[-1] = True  # the rollout ends every segment: bootstrap from V(s_T)
     grid = {"raw_obs": raw_obs, "actions": actions, "rewards": rewards, "owner": owners,
             "terminated": terminated, "segment_ends": segment_ends,
@@ -553,7 +558,7 @@ def collect_rollout(env, policies, state, num_steps, time_horizon, generator, ga
     count = num_steps * N
     has_speed = "pelvis_velocity" in info
     grid.update({
-        "reward_terms": {name: total / count for name, total in term_sums.items()},
+        "reward_terms": {name: float(np.sum(total)) / count for name, total in term_sums.items()},
         "episode_returns": episode_returns, "episode_lengths": episode_lengths, "falls": falls,
         "mean_forward_speed": float(np.mean(forward_velocity.mean(axis=1))) if has_speed else float("nan"),
     })
