@@ -145,6 +145,9 @@ ENV_KEYS = {
     "gait_cadence_exponent": (float, 0.0, _in(0.0, 2.0),
                               "a float in [0, 2]: α of the gait clock's period P(v̂) = gait_period (1 m/s / v̂)^α at the "
                               "commanded speed v̂ (edubiped.envs.rewards.clock_period); 0 = gait_period at every speed"),
+    "gait_clock_pauses": (bool, False, None,
+                          "true or false: true = the gait clock stands still while an agent's commanded speed and "
+                          "turn rate are both 0 (a stand has no stride to keep time for)"),
     "velocity_window": (int, 10, _in(1, 10_000), "an int in [1, 10000] (physics steps)"),
     "reset_noise": (float, 0.02, _in(0.0, 0.5), "rad and rad/s in [0, 0.5]"),
     "push_force": (float, 0.0, _in(0.0, 5000.0), "newtons in [0, 5000] (0 = no random pushes)"),

@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from edubiped.rl.checkpoints import (cadence_keys, env_config, gait_period, load_policy, observes_turn,
+from edubiped.rl.checkpoints import (clock_keys, env_config, gait_period, load_policy, observes_turn,
                                      shipped_policy_path)
 from edubiped.rl.evaluation import STAND_BELOW, run_episodes, unassisted_env
 from edubiped.config import ConfigError
@@ -239,7 +239,7 @@ def acceptance(seeds=10, seconds=20.0, first_seed=0, policies=None, switching_se
     turning = walk is not None and turns(walk)
     # an env for policies that observe a turn rate has one (0 unless a check turns)
     command_keys = {"turn_rate": 0.0} if any(observes_turn(p) for p in policies.values()) else {}
-    command_keys.update(cadence_keys(walk))  # and its clock's period as the walk's followed the speed
+    command_keys.update(clock_keys(walk if walk is not None else policies.get("stand")))  # its clock run as it was
     if walk is not None:
         episodes, gait = _episodes("walk", walk, seeds, seconds, first_seed, gait=True, clock_period=clock,
                                    config=command_keys)

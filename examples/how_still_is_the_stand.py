@@ -20,7 +20,7 @@ import numpy as np
 
 from edubiped import pretrained
 from edubiped.envs import OBSERVATION_SLICES
-from edubiped.rl.checkpoints import gait_period, observes_turn
+from edubiped.rl.checkpoints import env_config
 from edubiped.rl.evaluation import unassisted_env
 
 SETTLE_SECONDS = 2.0  # the first seconds from the ready stance are not counted
@@ -40,7 +40,7 @@ def main():
         parser.error(f"--seconds must be over {SETTLE_SECONDS:g} and --agents at least 1")
 
     policy = pretrained.load("stand") if args.policy is None else pretrained.load_candidate("stand", args.policy)
-    config = {"gait_period": gait_period(policy), **({"turn_rate": 0.0} if observes_turn(policy) else {})}
+    config = env_config(policy)  # its gait clock (and how it runs) and turn input
     env = unassisted_env("stand", args.agents, args.seconds, config=config, skills=("stand",))
     obs, info = env.reset(seed=0)
     dt, settle = env.control_dt, round(SETTLE_SECONDS / env.control_dt)

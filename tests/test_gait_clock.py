@@ -141,6 +141,33 @@ def test_the_cadence_follows_the_commanded_speed():
     assert env._out.clock_phase[0] == pytest.approx(env.control_dt / rewards.clock_period(1.0, 0.5, 0.0))
 
 
+def test_the_clock_pauses_at_rest_where_asked_and_a_policy_brings_its_clock_rule():
+    """With env.gait_clock_pauses the phase stands still while the commanded speed and turn rate are
+    both 0 (a stand) and runs on from there when either is not; without it the clock runs at rest.
+    A policy trained so carries the rule into the env it runs in (``checkpoints.env_config``)."""
+    from edubiped.rl.checkpoints import env_config
+
+    for pauses in (True, False):
+        env = BipedVecEnv(3, "walk", config=dict(gait_period=1.0, gait_cadence_exponent=0.5, turn_rate=0.0,
+                                                 gait_clock_pauses=pauses))
+        env.reset(seed=0)
+        env.set_target_velocity([1.0, 0.0, 0.0])
+        env.set_turn_rate([0.0, 0.0, 0.3])  # agent 2 turns in place: not at rest
+        for _ in range(5):
+            env.step(np.zeros((3, 14)))
+        moving = 5 * env.control_dt / rewards.clock_period(1.0, 0.5, 1.0)
+        at_rest = 0.0 if pauses else 5 * env.control_dt / rewards.clock_period(1.0, 0.5, 0.0)
+        assert env._out.clock_phase.tolist() == pytest.approx([moving, at_rest, 5 * env.control_dt
+                                                               / rewards.clock_period(1.0, 0.5, 0.0)])
+        env.set_target_velocity([1.0, 1.0, 0.0])
+        env.step(np.zeros((3, 14)))
+        assert env._out.clock_phase[1] == pytest.approx(at_rest + env.control_dt)  # runs on from where it stood
+    trained = type("Policy", (), {"metadata": {"obs_dim": 121, "config": {"env": {
+        "gait_period": 1.0, "gait_cadence_exponent": 0.5, "gait_clock_pauses": True}}}})()
+    assert env_config(trained) == {"gait_period": 1.0, "gait_cadence_exponent": 0.5, "gait_clock_pauses": True,
+                                   "turn_rate": 0.0}
+
+
 def test_the_air_time_asks_for_the_clocks_swing_where_the_cadence_follows_the_speed():
     """With env.gait_cadence_exponent α the clock's swing at v̂ lasts swing_seconds P(v̂) / P₀; the
     air_time term asks for that swing (a step of it breaks even), without α for swing_seconds."""

@@ -42,6 +42,7 @@ DecisionRules = namedtuple("DecisionRules", [
     "swing_seconds",  # s: the air time a step should last (the air_time and gait_contact terms)
     "gait_period",  # s: the gait clock's stride period (0 = no clock, and no gait_clock observed)
     "cadence_exponent",  # α of rewards.clock_period: 0, the period is gait_period; > 0, it follows the speed
+    "clock_pauses",  # bool: the clock stands still while the commanded speed and turn rate are 0 (a stand)
     "turn_at",  # where the observation holds the commanded turn rate (-1: it does not)
     "yaw_smoothing",  # Δt / τ: the share of a decision in the yaw rate's running average (TURN_AVERAGE_SECONDS)
     # the skills' reward compositions (rewards.skill_weight_tables): the union of their terms
@@ -193,7 +194,8 @@ def _finish_agents(first, last, tree_fields, rules_fields, out_fields, workspace
         unstable[k] = status[k] != physics.OK
         steps[k] += 1
         time[k] = steps[k] * rules.control_dt
-        if rules.gait_period > 0.0:
+        at_rest = rules.clock_pauses and target[k] == 0.0 and turn[k] == 0.0
+        if rules.gait_period > 0.0 and not at_rest:  # (at rest the phase keeps its value)
             if rules.cadence_exponent > 0.0:  # a decision's share of the stride at the commanded speed
                 period = rewards.clock_period(rules.gait_period, rules.cadence_exponent, target[k])
                 clock_phase[k] = (clock_phase[k] + rules.control_dt / period) % 1.0

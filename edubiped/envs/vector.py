@@ -218,6 +218,7 @@ class BipedVecEnv:
             terminate_on_contact=config["terminate_on_contact"], episode_steps=config["episode_steps"],
             height_threshold=float(config["height_threshold"]), swing_seconds=float(config["swing_seconds"]),
             gait_period=float(config["gait_period"]), cadence_exponent=float(config["gait_cadence_exponent"]),
+            clock_pauses=bool(config["gait_clock_pauses"]),
             turn_at=optional_starts(config["gait_period"] > 0.0, turning).get("turn_rate", -1),
             yaw_smoothing=min(1.0, control_dt / TURN_AVERAGE_SECONDS),
             episode_seconds=config["episode_steps"] * control_dt,

@@ -271,21 +271,23 @@ def gait_period(policy):
 def env_config(policy):
     """The env keys ``policy`` needs beyond the defaults: {"gait_period": P} (its gait clock, s; 0 =
     none, the observation without the clock), its ``gait_cadence_exponent`` where its clock followed
-    the commanded speed, and for a policy that observes a commanded turn rate {"turn_rate": 0.0}
+    the commanded speed and ``gait_clock_pauses`` where it stood still at rest, and for a policy that observes a commanded turn rate {"turn_rate": 0.0}
     (straight on; set another, or turn with ``BipedVecEnv.set_turn_rate``)."""
-    config = {"gait_period": gait_period(policy), **cadence_keys(policy)}
+    config = {"gait_period": gait_period(policy), **clock_keys(policy)}
     if observes_turn(policy):
         config["turn_rate"] = 0.0
     return config
 
 
-def cadence_keys(policy):
+def clock_keys(policy):
     """{"gait_cadence_exponent": α} where ``policy`` was trained with its clock's period following
-    the commanded speed (``edubiped.envs.rewards.clock_period``), else {}: the env it runs in must
-    run its clock the same way."""
+    the commanded speed (``edubiped.envs.rewards.clock_period``), and {"gait_clock_pauses": True}
+    where its clock stood still at rest, else {}: the env it runs in must run its clock the same way."""
     config = (getattr(policy, "metadata", None) or {}).get("config") or {}
-    exponent = float((config.get("env") or {}).get("gait_cadence_exponent", 0.0))
-    return {"gait_cadence_exponent": exponent} if exponent > 0.0 else {}
+    env = config.get("env") or {}
+    exponent = float(env.get("gait_cadence_exponent", 0.0))
+    return {**({"gait_cadence_exponent": exponent} if exponent > 0.0 else {}),
+            **({"gait_clock_pauses": True} if env.get("gait_clock_pauses") else {})}
 
 
 def observes_turn(policy):
