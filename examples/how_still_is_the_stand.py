@@ -10,9 +10,11 @@ from down to up; standing still is 0) and how much the actions change from one d
 (mean (Δa)² over the joints, the action_rate reward term unsigned). --policy takes a run folder or a .pt with a stand policy
 (default: the shipped stand).
 
-What you should see with the shipped stand: a pelvis at about 0.85 m (a crouch), moving at
-0.06-0.16 m/s and lifting a foot up to about five times a second (docs/results.md, "A stand
-rewarded for keeping still"). --quick runs 2 agents for 4 s (the test suite's run).
+What you should see with the shipped stand: a pelvis at about 0.94 m, standing still (0.000 m/s,
+no creep) with its actions unchanged from one decision to the next; the stands trained before it
+crouched at 0.85 m or stepped in place at 0.2-0.3 m/s (docs/results.md, "A stand rewarded for
+keeping still" and "A stand started from the walk"). --quick runs 2 agents for 4 s (the test
+suite's run).
 """
 import argparse
 

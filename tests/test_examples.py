@@ -157,7 +157,7 @@ def test_how_still_is_the_stand_measures_the_shipped_stand():
                       "a second", out)
     assert len(rows) == 2
     for height, speed, creep, lift_offs in (map(float, row) for row in rows):
-        assert 0.7 < height < 1.0 and 0.0 < speed < 0.6 and 0.0 <= creep < 1.5 and 0.0 <= lift_offs < 30.0
+        assert 0.7 < height < 1.0 and 0.0 <= speed < 0.6 and 0.0 <= creep < 1.5 and 0.0 <= lift_offs < 30.0
 
 
 def test_push_the_walker_control_stays_up_a_hard_push_topples():

@@ -235,7 +235,8 @@ POLICY_KEYS = ("model", "normalizer", "ppo", "env_steps")
 
 def export_policy(path_or_run, out_path, checkpoint="best", results_dir="results", skill=None):
     """Write the slim policy file of a run, or of a multi-skill run the policy of ``skill`` (its
-    weights and observation normaliser), atomically to ``out_path``; returns its size in bytes."""
+    weights and observation normaliser, the run's configuration as ``single_skill_config`` of the
+    skill), atomically to ``out_path``; returns its size in bytes."""
     path = find_checkpoint(path_or_run, checkpoint, results_dir)
     data = load_checkpoint(path)
     if holds_skills(data):
@@ -247,11 +248,30 @@ def export_policy(path_or_run, out_path, checkpoint="best", results_dir="results
     skill = skill or data.get("skill")
     state = policy_state(data, skill, path)
     policy = {key: state[key] for key in POLICY_KEYS if key in state}
+    config = dict(data["config"], ppo=state["ppo"])
+    if holds_skills(data):
+        config = single_skill_config(config, skill)
     atomic_torch_save({"format": FORMAT, "policies": {skill: policy}, "obs_dim": data["obs_dim"],
-                       "act_dim": data["act_dim"], "config": dict(data["config"], ppo=state["ppo"]), "skill": skill,
+                       "act_dim": data["act_dim"], "config": config, "skill": skill,
                        "env": data.get("env"), "env_steps": int(state.get("env_steps", data.get("env_steps", 0)))},
                       out_path)
     return Path(out_path).stat().st_size
+
+
+def single_skill_config(config, skill):
+    """A multi-skill run's configuration as the single-skill run of ``skill`` it amounts to, for that
+    skill's exported policy: ``[env]`` with the skill's ``multiskill.skill_env`` over it and
+    ``env.skill`` the skill, a turn rate of 0 for a skill not asked to turn where another skill turns
+    (its observation has the turn rate all the same), and no ``[multiskill]``. Whatever reads a
+    policy's env from its file (``edubiped play``, the examples, ``edubiped.pretrained``) then reads
+    the env it acted in."""
+    table = config["multiskill"]
+    skill_env = table.get("skill_env") or {}
+    env = dict(config["env"], **skill_env.get(skill, {}), skill=skill)
+    turning = any(each.get("turn_rate") is not None for each in [config["env"], *skill_env.values()])
+    if turning and env.get("turn_rate") is None:
+        env["turn_rate"] = 0.0
+    return {**{key: value for key, value in config.items() if key != "multiskill"}, "env": env}
 
 
 def shipped_policy_path(skill):
