@@ -325,8 +325,25 @@ def test_a_skills_policy_is_exported_from_a_multi_skill_run_and_acts_the_same(tm
     obs = np.random.default_rng(0).normal(size=(5, in_run.metadata["obs_dim"])).astype(np.float32)
     assert exported.metadata["skill"] == "stand"
     assert np.array_equal(exported.act(obs, deterministic=True), in_run.act(obs, deterministic=True))
+    # its configuration is the stand's single-skill run: the env it acted in, no [multiskill]
+    config = exported.metadata["config"]
+    assert "multiskill" not in config and config["env"]["skill"] == "stand"
     with pytest.raises(CheckpointError, match=r"multi-skill run: name the skill to export, one of stand, walk"):
         export_policy(tmp_path / "both", tmp_path / "x.pt", "latest")
+
+
+def test_a_skill_exported_alone_gets_its_skill_env_and_a_turn_rate_of_0_where_another_turns():
+    from edubiped.rl.checkpoints import single_skill_config
+
+    config = {"env": {"skill": "stand", "gait_period": 1.0}, "ppo": {},
+              "multiskill": {"skills": ["stand", "walk"], "skill_env": {
+                  "walk": {"reward": "joystick", "turn_rate": [-0.7, 0.7]}, "stand": {"reward": "upright_stand"}}}}
+    walk, stand = single_skill_config(config, "walk"), single_skill_config(config, "stand")
+    assert walk == {"env": {"skill": "walk", "gait_period": 1.0, "reward": "joystick", "turn_rate": [-0.7, 0.7]},
+                    "ppo": {}}
+    assert stand["env"] == {"skill": "stand", "gait_period": 1.0, "reward": "upright_stand", "turn_rate": 0.0}
+    still = dict(config, multiskill={"skills": ["stand", "walk"], "skill_env": {}})
+    assert "turn_rate" not in single_skill_config(still, "stand")["env"]  # nothing turns: no turn input
 
 
 # -- bad input: one line naming the culprit and what is valid --------------------------------------
