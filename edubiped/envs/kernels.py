@@ -272,7 +272,8 @@ def reward_kernel(rules_fields, out_fields, actions, previous_actions, target, t
         pelvis_speed=out.pelvis_speed, feet_contact=out.feet_contact, touchdown_alternates=out.touchdown_alternates,
         touchdown_air_time=out.touchdown_air_time, swing_seconds=rules.swing_seconds, gait_period=rules.gait_period,
         cadence_exponent=rules.cadence_exponent,
-        hip_pitch_velocity=out.hip_pitch_velocity, actions=actions, previous_actions=previous_actions, time_alive=out.time, clock_phase=out.clock_phase,
+        hip_pitch_velocity=out.hip_pitch_velocity, actions=actions, previous_actions=previous_actions,
+        time_alive=out.time, clock_phase=out.clock_phase,
         terminated=out.fell, height_threshold=rules.height_threshold, episode_seconds=rules.episode_seconds)
     reward, weighted = out.reward, out.weighted_terms
     rewards.skill_weighted_sum(rules.term_positions, rules.skill_term_rows, rules.skill_term_weights,
