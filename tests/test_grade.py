@@ -235,42 +235,63 @@ BROKEN = {
     "ex2_4_aba": "import os\n\ndef aba(model, q, qd, tau, f_ext=None):\n    os._exit(3)\n",
     "ex2_5_stable_pd": "import numpy as np\n\ndef stable_pd_torque(kp, kd, q, qd, q_target, dt, max_torque):\n"
                        "    return np.zeros(3), np.zeros(3)\n",
-    # sum() over a range runs in C without checking for signals: a loop the time limit cannot interrupt
-    "ex2_6_contact_impulse": "def contact_impulse(lam, J, Y, A, b_n, qd, mu):\n    return sum(range(10 ** 15))\n",
     "ex3_1_leg_kinematics": "import physics\n\ndef foot_pose(model, q, foot='foot_left'):\n"
                             "    R, p = physics.body_poses(model, q)\n    i = model.body_index(foot)\n    return R[i], p[i]\n",
-    "ex4_1_reward_terms": "while True:\n    pass\n",
     "ex5_1_gae": "import sys\nsys.exit(2)\n",
     "ex5_2_ppo_loss": "def clipped_surrogate_loss(log_probs, old_log_probs, advantages, clip_epsilon):\n    return 0.5\n\n"
                       "def clipped_value_loss(values, old_values, returns, clip_epsilon):\n    return 0.5\n",
+}
+#: Files that never finish: each is stopped at the time limit, however short, so a short limit
+#: keeps the test quick without a verdict a loaded machine could flip.
+LOOPS = {
+    # sum() over a range runs in C without checking for signals: a loop the time limit cannot interrupt
+    "ex2_6_contact_impulse": "def contact_impulse(lam, J, Y, A, b_n, qd, mu):\n    return sum(range(10 ** 15))\n",
+    "ex4_1_reward_terms": "while True:\n    pass\n",
     "ex6_1_explained_variance": "def explained_variance(predictions, targets):\n    while True:\n        pass\n",
 }
+LOOP_SECONDS = 2.0
 #: What each broken file's feedback must say (on at least one of its tests).
 BROKEN_SAYS = {
     "1.1": "SyntaxError at line 3", "1.2": "could not import ex1_2_plucker.py: ModuleNotFoundError",
     "2.2": "calls physics.reference.rnea, the package's own answer", "2.3": "non-finite value",
     "2.4": "stopped the process that runs your code (exit code 3", "2.5": "expected shape (2,), got shape (3,)",
-    "2.6": "could not be interrupted", "3.1": "calls physics.dynamics.body_poses",
-    "4.1": "importing ex4_1_reward_terms.py did not finish within 1", "5.1": "could not import ex5_1_gae.py: SystemExit",
-    "5.2": "must return a scalar torch tensor", "6.1": "did not finish within 1",
+    "3.1": "calls physics.dynamics.body_poses", "5.1": "could not import ex5_1_gae.py: SystemExit",
+    "5.2": "must return a scalar torch tensor",
 }
+LOOPS_SAY = {"2.6": "could not be interrupted",
+             "4.1": f"importing ex4_1_reward_terms.py did not finish within {LOOP_SECONDS:g}",
+             "6.1": f"did not finish within {LOOP_SECONDS:g}"}
 
 
-def test_broken_files_cost_points_without_crashing(tmp_path, monkeypatch, solution_results):
-    """Syntax and import errors, the package's own answer, NaN, a wrong shape or type, a crash, a
-    Python loop, a loop in C code, a loop and sys.exit at import: each costs its exercise's points
-    with its reason, and the exercise graded after them all (7.1's solution) keeps its full marks."""
-    monkeypatch.setattr(runner, "GRACE_SECONDS", 1.0)
-    shutil.copy(SOLUTIONS / "ex7_1_milestone_rule.py", tmp_path)
-    for stem, text in BROKEN.items():
-        (tmp_path / f"{stem}.py").write_text(text, encoding="utf-8")
-    results = grade(EXERCISES, tmp_path, timeout=1, seed=0)
+def _grade_broken(folder, broken, says, solution_results, timeout):
+    """Grade ``broken`` files with 7.1's solution after them: each broken exercise scores 0 and its
+    feedback says ``says[id]``, without a traceback, and 7.1 keeps its full marks."""
+    shutil.copy(SOLUTIONS / "ex7_1_milestone_rule.py", folder)
+    for stem, text in broken.items():
+        (folder / f"{stem}.py").write_text(text, encoding="utf-8")
+    results = grade(EXERCISES, folder, timeout=timeout, seed=0)
     per, full = _per_exercise(results), _per_exercise(solution_results)
-    assert per["2.1"] == (0, full["2.1"][1])  # no file at all
-    assert "no file ex2_1_forward_kinematics.py" in next(r.output for r in results if r.exercise == "2.1")
     assert per["7.1"] == full["7.1"], "a sound exercise after the broken ones lost points"
-    for exercise_id, says in BROKEN_SAYS.items():
+    for exercise_id, say in says.items():
         assert per[exercise_id][0] == 0, f"{exercise_id}: {per[exercise_id]}"
         outputs = [r.output for r in results if r.exercise == exercise_id]
-        assert any(says in output for output in outputs), f"{exercise_id}: {says!r} not in\n" + "\n".join(outputs)
+        assert any(say in output for output in outputs), f"{exercise_id}: {say!r} not in\n" + "\n".join(outputs)
         assert all("Traceback" not in output for output in outputs)
+    return results, per, full
+
+
+def test_broken_files_cost_points_without_crashing(tmp_path, solution_results):
+    """Syntax and import errors, the package's own answer, NaN, a wrong shape or type, a crash and
+    sys.exit at import: each costs its exercise's points with its reason, and the exercise graded
+    after them all (7.1's solution) keeps its full marks. Under the grader's own time limit: the
+    package's answer (3.1) runs compiled code, which on a loaded machine can outlast a short one."""
+    results, per, full = _grade_broken(tmp_path, BROKEN, BROKEN_SAYS, solution_results, timeout=10.0)
+    assert per["2.1"] == (0, full["2.1"][1])  # no file at all
+    assert "no file ex2_1_forward_kinematics.py" in next(r.output for r in results if r.exercise == "2.1")
+
+
+def test_loops_cost_their_points_and_the_next_exercise_still_runs(tmp_path, monkeypatch, solution_results):
+    """A Python loop, a loop in C code and a loop at import are each stopped at the time limit and
+    cost their exercise's points; the exercise after them (7.1's solution) keeps its full marks."""
+    monkeypatch.setattr(runner, "GRACE_SECONDS", 1.0)
+    _grade_broken(tmp_path, LOOPS, LOOPS_SAY, solution_results, timeout=LOOP_SECONDS)
