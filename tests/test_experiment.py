@@ -94,13 +94,15 @@ def test_the_multiskill_experiment_side_by_side_every_arm_started_from_a_walker(
     train_run(load_config("walk", [*MULTISKILL_TINY, "ppo.max_steps=128", "run.seed=7", "env.gait_period=0.0"]),
               walker, echo=lambda line: None)
     lines = []
+    paper_arms = [arm for arm in ARMS if not arm.startswith("commands_")]  # multiskill.toml's, no commands
     rows = run_experiment("multiskill", steps=128, seeds=1, results_dir=tmp_path, eval_every=128, eval_episodes=2,
                           eval_seconds=0.5, echo=lines.append, extra_overrides=MULTISKILL_TINY, parallel=2,
-                          initialize_from=[f"{policy}={walker}" for policy in ("walk", "stand", "shared")])
-    assert {row["arm"] for row in rows} == set(ARMS)
+                          initialize_from=[f"{policy}={walker}" for policy in ("walk", "stand", "shared")],
+                          arms=paper_arms)
+    assert {row["arm"] for row in rows} == set(paper_arms) and len(paper_arms) == 4
     assert "2 trials side by side" in lines[0] and sum("starts from" in line for line in lines) == 7  # 3 x 2 + 1
     start = _first_layer(walker / "checkpoints" / "latest.pt")
-    for arm in ARMS:
+    for arm in paper_arms:
         run_dir = tmp_path / "multiskill" / arm / "seed_0"
         assert len(list(csv.DictReader(open(run_dir / "eval.csv")))) == 1
         for policy in (("shared",) if arm == "switched_reward" else ("stand", "walk")):
@@ -109,8 +111,31 @@ def test_the_multiskill_experiment_side_by_side_every_arm_started_from_a_walker(
     again = []
     run_experiment("multiskill", steps=256, seeds=1, results_dir=tmp_path, eval_every=128, eval_episodes=2,
                    eval_seconds=0.5, echo=again.append, extra_overrides=MULTISKILL_TINY,
-                   initialize_from=[f"walk={walker}"])
+                   initialize_from=[f"walk={walker}"], arms=paper_arms)
     assert not any("starts from" in line for line in again)  # every trial resumed from its own checkpoint
+
+
+def test_the_players_biped_as_two_policies_and_as_one_that_sees_the_commands(tmp_path):
+    """`experiment multiskill --arms commands_two_policies,commands_one_policy`: joystick_stand.toml
+    as a policy per skill and as one policy for both, each evaluated under switching; an arm the
+    experiment lacks is refused in one line that names the valid ones."""
+    from edubiped.config import ConfigError
+    from edubiped.rl.checkpoints import load_checkpoint
+    from edubiped.rl.runs import load_run_config
+
+    arms = ["commands_two_policies", "commands_one_policy"]
+    rows = run_experiment("multiskill", steps=128, seeds=1, results_dir=tmp_path, eval_every=128, eval_episodes=2,
+                          eval_seconds=0.5, echo=lambda line: None, extra_overrides=MULTISKILL_TINY, arms=arms)
+    assert [row["arm"] for row in rows] == arms
+    root = tmp_path / "multiskill"
+    assert not (root / "two_policies").exists()  # the arms not asked for do not train
+    for arm, policies in zip(arms, (["stand", "walk"], ["shared"])):
+        run_dir = root / arm / "seed_0"
+        config = load_run_config(run_dir)
+        assert config["multiskill"]["skill_env"]["walk"]["reward"] == "joystick"  # joystick_stand.toml's
+        assert sorted(load_checkpoint(run_dir / "checkpoints" / "latest.pt")["policies"]) == policies
+    with pytest.raises(ConfigError, match="has no arm 'both'; valid: two_policies, .*commands_one_policy"):
+        run_experiment("multiskill", steps=128, seeds=1, results_dir=tmp_path, arms=["both"])
 
 
 def test_initialize_from_names_a_policy_of_the_arms(tmp_path):

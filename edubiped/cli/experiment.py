@@ -26,15 +26,19 @@ def register(main, bench):
     @click.option("--initialize-from", "initialize_from", multiple=True, metavar="[POLICY=]RUN",
                   help="Start every arm from trained weights: curriculum one RUN; multiskill POLICY=RUN "
                        "per policy, e.g. walk=results/walk-6M, stand=..., shared=... (the baseline's).")
+    @click.option("--arms", default=None, metavar="ARM,...",
+                  help="Train only these arms (comma-separated; default: all), e.g. multiskill "
+                       "--arms commands_two_policies,commands_one_policy.")
     @where_options
     def experiment(name, steps, seeds, run_id, results_dir, eval_every, eval_episodes, eval_seconds, overrides,
-                   initialize_from, ray_address, cpus_per_trial, parallel, retries):
+                   initialize_from, arms, ray_address, cpus_per_trial, parallel, retries):
         """Train every arm of experiment NAME with the same seeds and budget, evaluate each unassisted as
         it goes, and compare (results/RUN_ID/summary.md, curves.png).
 
         curriculum: the walk skill with and without the Balance Assistant curriculum.
         multiskill: stand and walk as two policies against one policy with a switched reward, switches
-        timed to a foot event, one input for all agents (docs/multiskill.md).
+        timed to a foot event, one input for all agents; and the player's biped (joystick_stand.toml)
+        as two policies against one command-conditioned policy (docs/multiskill.md).
         Run the same command again to resume an interrupted experiment.
         """
         from edubiped.cluster.runners import ClusterError
@@ -49,7 +53,8 @@ def register(main, bench):
                                echo=click.echo, extra_overrides=overrides,
                                progress=Progress(unit="slices", desc=f"experiment {name}", unit_scale=False),
                                ray_address=ray_address, parallel=parallel, cpus_per_trial=cpus_per_trial,
-                               retries=retries, initialize_from=initialize_from)
+                               retries=retries, initialize_from=initialize_from,
+                               arms=[arm.strip() for arm in arms.split(",") if arm.strip()] if arms else None)
             except ClusterError as error:
                 raise click.ClickException(str(error)) from None
             except KeyboardInterrupt:

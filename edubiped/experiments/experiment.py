@@ -39,8 +39,9 @@ from edubiped.rl.multiskill import check_multiskill, is_multiskill, policy_names
 from edubiped.files import atomic_write
 
 #: Each experiment: the shipped config it trains, its arms {arm: [--set overrides]} (or the dotted
-#: path of such a table), and the module that evaluates a slice and summarises the arms: its
-#: ``evaluate_slice``, ``landed_line``, ``summarise`` and ``headline`` (this module's for curriculum).
+#: path of such a table; an arm that trains another shipped config is {"config": NAME, "set": [...]}),
+#: and the module that evaluates a slice and summarises the arms: its ``evaluate_slice``,
+#: ``landed_line``, ``summarise`` and ``headline`` (this module's for curriculum).
 EXPERIMENTS = {
     "curriculum": {"config": "walk", "arms": {"curriculum": [], "no_curriculum": ["curriculum.enabled=false"]},
                    "module": "edubiped.experiments.experiment"},
@@ -105,16 +106,27 @@ def write_rows(path, rows, columns):
     atomic_write_text(path, "\n".join(lines) + "\n")
 
 
+def arm_config(spec, arm):
+    """(shipped config, [overrides]) of an experiment's ``arm``: the experiment's config and the
+    arm's overrides, or the config the arm names."""
+    arm_spec = spec["arms"][arm]
+    if isinstance(arm_spec, dict):
+        return arm_spec["config"], list(arm_spec.get("set", ()))
+    return spec["config"], list(arm_spec)
+
+
 def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="results", eval_every=250_000,
                    eval_episodes=None, eval_seconds=None, survive_fraction=0.8, echo=print, extra_overrides=(),
-                   progress=None, ray_address=None, parallel=1, cpus_per_trial=1, retries=2, initialize_from=()):
+                   progress=None, ray_address=None, parallel=1, cpus_per_trial=1, retries=2, initialize_from=(),
+                   arms=None):
     """Train and evaluate every arm and seed of experiment ``name`` (module docstring); returns the
     summary rows. Resumes what an earlier call with the same arguments left. ``progress`` (an
     ``edubiped.progress.Progress``, optional) counts the slices and says how long is left; without it
     each slice's line goes to ``echo``. Where the slices run (``edubiped.cluster.runners.make_runner``):
     here one after another (default), ``parallel`` side by side, or Ray tasks at ``ray_address``
     ("" = Ray's default) of ``cpus_per_trial`` CPUs each; a failed slice is tried ``retries`` more times.
-    ``initialize_from``: trained weights every arm starts from (``initial_checkpoints``)."""
+    ``initialize_from``: trained weights every arm starts from (``initial_checkpoints``). ``arms``:
+    the names of the arms to train (default: all); the summary shows every arm trained so far."""
     if name not in EXPERIMENTS:
         raise config_module.ConfigError(f"unknown experiment {name!r}; valid: {', '.join(EXPERIMENTS)}")
     spec = dict(EXPERIMENTS[name])
@@ -124,14 +136,21 @@ def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="res
     eval_episodes = eval_episodes or spec.get("eval_episodes", 5)  # None: the experiment's own
     eval_seconds = eval_seconds or spec.get("eval_seconds", 20.0)
     root = Path(results_dir) / (run_id or name)
+    chosen = list(spec["arms"]) if not arms else list(dict.fromkeys(arms))
+    unknown = [arm for arm in chosen if arm not in spec["arms"]]
+    if unknown:
+        raise config_module.ConfigError(f"experiment {name} has no arm {', '.join(map(repr, unknown))}; valid: "
+                                        f"{', '.join(spec['arms'])}")
     points = list(range(eval_every, steps, eval_every)) + [steps]
-    trials = [(arm, seed) for seed in range(seeds) for arm in spec["arms"]]
+    trials = [(arm, seed) for seed in range(seeds) for arm in chosen]
 
-    def overrides_of(arm, seed):
-        return [*spec["arms"][arm], *extra_overrides, f"run.seed={seed}", f"ppo.max_steps={steps}"]
+    def config_of(arm, seed):
+        config_name, overrides = arm_config(spec, arm)
+        return config_module.load_config(config_name, [*overrides, *extra_overrides, f"run.seed={seed}",
+                                                       f"ppo.max_steps={steps}"])
 
     # every arm's configuration checked before anything trains (a ConfigError; seeds differ only in run.seed)
-    arm_configs = {arm: config_module.load_config(spec["config"], overrides_of(arm, 0)) for arm in spec["arms"]}
+    arm_configs = {arm: config_of(arm, 0) for arm in chosen}
     initial = initial_checkpoints(arm_configs, initialize_from, results_dir)
     noted = set()  # runs whose resume with their own config was reported
 
@@ -140,7 +159,7 @@ def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="res
         evals = read_rows(run_dir / "eval.csv")
 
         def make_task(point):
-            config = config_module.load_config(spec["config"], overrides_of(arm, seed))
+            config = config_of(arm, seed)
             fresh = not (run_dir / "checkpoints" / "latest.pt").exists()
             if not fresh:
                 config = config_to_resume(run_dir, config, echo if run_dir not in noted else None)
@@ -160,7 +179,7 @@ def run_experiment(name, steps=3_000_000, seeds=3, run_id=None, results_dir="res
         echo = progress.write
         progress.start(total=slices_total, done=slices_done)
     runner = make_runner(ray_address, parallel, cpus_per_trial)  # after the checks: Ray may take a while
-    echo(f"experiment {name}: {len(spec['arms'])} arms x {seeds} seeds, {steps:,} env steps each, "
+    echo(f"experiment {name}: {len(chosen)} arms x {seeds} seeds, {steps:,} env steps each, "
          f"unassisted evaluation every {eval_every:,} steps ({eval_episodes} episodes of {eval_seconds:g} s) "
          f"into {root}/, on {runner.where}")
     for arm, seed in trials:  # a trial that has a checkpoint resumes from it, whatever --initialize-from says

@@ -6,7 +6,15 @@ switch wait for a foot event? Arms, all from ``edubiped/configs/multiskill.toml`
 - ``two_policies``: (a) a policy per skill, the heuristic input per agent;
 - ``switched_reward``: (b) the baseline, one policy that sees the target speed, the reward switched;
 - ``timed_switch``: (c) = (a) with each switch waiting for a left-foot touchdown (time-out 1 s);
-- ``global_input``: (d) = (a) with one input for all agents (they switch together).
+- ``global_input``: (d) = (a) with one input for all agents (they switch together);
+- ``commands_two_policies``: (e) the player's biped of ``joystick_stand.toml``, its walk under
+  commands (a speed and a turn rate) and an upright stand, a policy each;
+- ``commands_one_policy``: (f) = (e) with one command-conditioned policy for both: it sees the
+  commanded speed (0 to stand) and turn rate, and each agent's reward is its skill's.
+
+(e) and (f) take the paper's hypothesis one step further: with commands in the observation, does
+one policy learn both skills as well as two? Started from a joystick walk (``--initialize-from
+walk=RUN --initialize-from stand=RUN --initialize-from shared=RUN``), pick them with ``--arms``.
 
 ``edubiped.experiments.experiment.run_experiment`` runs it as it runs the curriculum experiment (a slice of
 ``eval_every`` env steps at a time, round-robin over seeds and arms, here, side by side or on Ray;
@@ -31,6 +39,8 @@ ARMS = {
     "switched_reward": ['multiskill.policy="shared"'],
     "timed_switch": ['multiskill.switch_at="left_touchdown"'],
     "global_input": ['multiskill.input_scope="global"'],
+    "commands_two_policies": {"config": "joystick_stand", "set": []},
+    "commands_one_policy": {"config": "joystick_stand", "set": ['multiskill.policy="shared"']},
 }
 SKILLS = ("stand", "walk")
 EVAL_COLUMNS = ("env_steps", "episodes", "switches", "falls", "falls_per_100_switches", "settle_seconds",
