@@ -351,8 +351,11 @@ UPRIGHT_STAND = {**STAND, "height": 10.0, "velocity": 2.0, "lateral_velocity": 2
                  "action_rate": 2.0}
 #: The walk under a player's commands (joystick.toml): the walk's reward, and the turn rate tracked.
 #: Its velocity, forward and deviation terms are the walk's, measured along and across the commanded
-#: heading, so they also hold the biped to the turning path.
-JOYSTICK = {**WALK, "turn": 1.0}
+#: heading, so they also hold the biped to the turning path. The velocity term weighs twice the
+#: walk's: at 2 the joystick walk went 0.75 and 1.23 m/s asked 0.5 and 1.5, at 4 (2M steps more)
+#: 0.65 and 1.35, its stride held near 1 m at every speed (docs/results.md, "Speeds that follow the
+#: command").
+JOYSTICK = {**WALK, "velocity": 4.0, "turn": 1.0}
 #: The reward compositions by name: ``[env] reward = "paper_walk"`` picks one (a table of weights
 #: gives any other).
 COMPOSITIONS = {"walk": WALK, "paper_walk": PAPER_WALK, "stand": STAND, "joystick": JOYSTICK,
