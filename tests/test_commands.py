@@ -126,6 +126,44 @@ def test_a_policy_without_the_turn_input_reads_around_it_and_joins_it_at_zero():
     assert torch.equal(before, after)  # acts exactly as before until training reads the new input
 
 
+def test_an_input_that_never_varied_in_training_joins_at_zero_weight_when_it_starts_a_run():
+    """A walk trained at one commanded speed saw that input constant: its normaliser's variance is
+    ~1e-11, so a varying speed would read as ±10. Starting a run, the input joins as a new one: its
+    first-layer weights 0, its variance 1, its mean the constant; the policy acts as before where the
+    input is the constant and is unmoved by it elsewhere; the inputs that varied are untouched."""
+    from edubiped.envs import OBSERVATION_SLICES
+
+    n, speed = OBSERVATION_SIZE + 2, OBSERVATION_SLICES["target_velocity"].start
+    torch.manual_seed(0)
+    model = ActorCritic(n, 14, num_layers=1, hidden_units=16)
+    normalizer = RunningObsNormalizer(n)
+    data = torch.randn(20000, n)
+    data[:, speed] = 1.0  # walk.toml's one speed
+    normalizer.update(data)
+    others = torch.arange(n) != speed
+    assert normalizer.var[speed] < 1e-8 and bool(torch.all(normalizer.var[others] > 0.5))
+    state = {"model": model.state_dict(), "normalizer": normalizer.state_dict(), "obs_dim": n}
+    opened = add_inputs(state, n)
+    for first_layer in ("actor_mean.0.weight", "critic.0.weight"):
+        weight, before = opened["model"][first_layer], state["model"][first_layer]
+        assert torch.all(weight[:, speed] == 0) and bool(torch.any(before[:, speed] != 0))
+        assert torch.equal(torch.cat([weight[:, :speed], weight[:, speed + 1:]], 1),
+                           torch.cat([before[:, :speed], before[:, speed + 1:]], 1))
+    assert opened["normalizer"]["var"][speed] == 1.0 and opened["normalizer"]["mean"][speed] == normalizer.mean[speed]
+    started = ActorCritic(n, 14, num_layers=1, hidden_units=16)
+    started.load_state_dict(opened["model"])
+    fresh = RunningObsNormalizer(n)
+    fresh.load_state_dict(opened["normalizer"])
+    x = data[:5].clone()
+    with torch.no_grad():
+        before = model.actor_mean(normalizer.normalize(x))
+        after = started.actor_mean(fresh.normalize(x))
+        assert torch.allclose(before, after, atol=1e-5)  # at the one speed it trained at, as before
+        x[:, speed] = 0.4  # asked another: the old lens read this as -10, now it is not read until learned
+        assert torch.allclose(started.actor_mean(fresh.normalize(x)), after, atol=1e-6)
+        assert not torch.allclose(model.actor_mean(normalizer.normalize(x)), before, atol=1e-2)
+
+
 def test_the_mirror_image_turns_the_other_way():
     perm, sign = observation_mirror(gait_clock=True, turning=True)
     plain_perm, plain_sign = observation_mirror(gait_clock=True)

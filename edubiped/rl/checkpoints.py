@@ -154,34 +154,50 @@ def check_network(model_state, model, path, fix):
                               f"{ours[0]} of {ours[1]}: {fix(*theirs)}")
 
 
-def add_inputs(state, obs_dim):
-    """A policy made to read an observation with optional parts it was trained without (the gait
-    clock's sin and cos, the commanded turn rate: ``edubiped.envs.observations.OPTIONAL_PARTS``):
-    each new input joins the first layer of actor and critic with zero weights, and the normaliser
-    with mean 0 and variance 1, so the policy acts exactly as before until training teaches it to
-    read them.
+#: A normaliser variance under which an input never varied in training: the normaliser's ε (1e-8,
+#: ``RunningObsNormalizer``) dominates it, and any change of the input reads as ±clip.
+UNVARIED_VARIANCE = 1e-8
 
-    ``state``: a checkpoint, or one policy of a multi-skill checkpoint, with ``obs_dim`` set; it is
-    returned as it is unless ``obs_dim`` has every optional part the policy reads and more (anything
-    else is for ``check_compatible`` to refuse). Examples: the shipped stand (118 inputs) starting a
-    stand policy in the walk's env with a clock (120); the shipped walk (120) starting a walk that
-    turns (121)."""
+
+def add_inputs(state, obs_dim):
+    """A policy made to start a run whose observation has inputs it never read: optional parts it
+    was trained without (the gait clock's sin and cos, the commanded turn rate:
+    ``edubiped.envs.observations.OPTIONAL_PARTS``) and inputs that never varied while it trained
+    (the commanded speed of a walk trained at one speed). Each joins the first layer of actor and
+    critic with zero weights, and the normaliser with variance 1 (mean 0 for a new part, the constant
+    for an unvaried input), so the policy acts as before (to the float precision of a constant) until
+    training teaches it to read them. Without that, a walk trained at 1 m/s and then asked for
+    0.4-1.6 m/s reads its commanded speed through a variance of 10⁻¹¹ as ±10 (the normaliser's clip):
+    its first round's episodes lasted 1.5 s, against 25 s at the end of its own training.
+
+    ``state``: a checkpoint, or one policy of a multi-skill checkpoint, with ``obs_dim`` set; its
+    optional parts are fitted where ``obs_dim`` has every optional part the policy reads and more
+    (anything else is for ``check_compatible`` to refuse). Examples: the shipped stand (118 inputs)
+    starting a stand policy in the walk's env with a clock (120); the shipped walk (120) starting a
+    walk that turns (121)."""
     theirs, ours = int(state["obs_dim"]), int(obs_dim)
-    try:
-        had, has = parts_of_size(theirs), parts_of_size(ours)
-    except ValueError:
+    if theirs != ours:
+        try:
+            had, has = parts_of_size(theirs), parts_of_size(ours)
+        except ValueError:
+            return state
+        if any(old and not new for old, new in zip(had, has)):
+            return state
+    model, normalizer = dict(state["model"]), dict(state["normalizer"])
+    if theirs != ours:  # where each of the policy's inputs goes in the new observation
+        columns = torch.as_tensor(fit_observation(np.arange(ours), theirs))
+        for first_layer in ("actor_mean.0.weight", "critic.0.weight"):
+            weight = model[first_layer]  # (hidden_units, inputs)
+            model[first_layer] = weight.new_zeros(weight.shape[0], ours).index_copy(1, columns, weight)
+        normalizer["mean"] = normalizer["mean"].new_zeros(ours).index_copy(0, columns, normalizer["mean"])
+        normalizer["var"] = normalizer["var"].new_ones(ours).index_copy(0, columns, normalizer["var"])
+    unvaried = normalizer["var"] < UNVARIED_VARIANCE
+    if bool(unvaried.any()):
+        for first_layer in ("actor_mean.0.weight", "critic.0.weight"):
+            model[first_layer] = model[first_layer].masked_fill(unvaried, 0.0)
+        normalizer["var"] = torch.where(unvaried, torch.ones_like(normalizer["var"]), normalizer["var"])
+    elif theirs == ours:
         return state
-    if theirs == ours or any(old and not new for old, new in zip(had, has)):
-        return state
-    # where each of the policy's inputs goes in the new observation
-    columns = torch.as_tensor(fit_observation(np.arange(ours), theirs))
-    model = dict(state["model"])
-    for first_layer in ("actor_mean.0.weight", "critic.0.weight"):
-        weight = model[first_layer]  # (hidden_units, inputs)
-        model[first_layer] = weight.new_zeros(weight.shape[0], ours).index_copy(1, columns, weight)
-    normalizer = dict(state["normalizer"])
-    normalizer["mean"] = normalizer["mean"].new_zeros(ours).index_copy(0, columns, normalizer["mean"])
-    normalizer["var"] = normalizer["var"].new_ones(ours).index_copy(0, columns, normalizer["var"])
     return dict(state, model=model, normalizer=normalizer, obs_dim=ours)
 
 

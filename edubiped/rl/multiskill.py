@@ -307,7 +307,7 @@ def initialize_policies(trainer, sources, results_dir="results"):
         data = checkpoints.load_checkpoint(path)
         if checkpoints.holds_skills(data) and name not in data["policies"]:
             raise CheckpointError(f"{path} holds no {name!r} policy; it holds {sorted(data['policies'])}")
-        # inputs it was trained without (the clock, the turn rate) join at zero weight
+        # inputs it was trained without (the clock, the turn rate) or never saw vary join at zero weight
         state = checkpoints.add_inputs(checkpoints.policy_state(data, name, path), trainer.obs_dim)
         checkpoints.check_compatible(dict(data, obs_dim=state["obs_dim"]), trainer.obs_dim, trainer.act_dim,
                                      path=str(path))

@@ -144,7 +144,7 @@ class SingleSkillRun:
             return
         trainer = self.trainer
         path = find_checkpoint(source, "latest", results_dir)
-        # a policy trained without a gait clock or a turn rate may start a run with them
+        # a policy trained without a gait clock, a turn rate or a varying speed may start a run with them
         checkpoint = load_checkpoint(path)
         state = add_inputs(policy_state(checkpoint, self.skill, path), trainer.obs_dim)
         check_compatible(dict(checkpoint, obs_dim=state["obs_dim"]), trainer.obs_dim, trainer.act_dim,
