@@ -183,7 +183,7 @@ def test_each_skill_its_own_commands_and_reward_in_a_multiskill_env():
     config = load_config("joystick_stand", tiny)
     env = multiskill.make_multiskill_env(config, seed=0)
     assert env.turning and env.observation_size == OBSERVATION_SIZE + 3
-    assert env.skill_configs["walk"]["reward"] == rewards.JOYSTICK
+    assert env.skill_configs["walk"]["reward"] == rewards.JOYSTICK_TRACKING
     assert env.skill_configs["stand"]["reward"] == rewards.UPRIGHT_STAND
     assert env.skill_configs["stand"]["turn_rate"] is None and env.skill_configs["walk"]["turn_rate"] == [-0.7, 0.7]
     env.reset(seed=0)

@@ -132,7 +132,7 @@ def test_the_players_biped_as_two_policies_and_as_one_that_sees_the_commands(tmp
     for arm, policies in zip(arms, (["stand", "walk"], ["shared"])):
         run_dir = root / arm / "seed_0"
         config = load_run_config(run_dir)
-        assert config["multiskill"]["skill_env"]["walk"]["reward"] == "joystick"  # joystick_stand.toml's
+        assert config["multiskill"]["skill_env"]["walk"]["reward"] == "joystick_tracking"  # joystick_stand.toml's
         assert sorted(load_checkpoint(run_dir / "checkpoints" / "latest.pt")["policies"]) == policies
     with pytest.raises(ConfigError, match="has no arm 'both'; valid: two_policies, .*commands_one_policy"):
         run_experiment("multiskill", steps=128, seeds=1, results_dir=tmp_path, arms=["both"])

@@ -351,15 +351,19 @@ UPRIGHT_STAND = {**STAND, "height": 10.0, "velocity": 2.0, "lateral_velocity": 2
                  "action_rate": 2.0}
 #: The walk under a player's commands (joystick.toml): the walk's reward, and the turn rate tracked.
 #: Its velocity, forward and deviation terms are the walk's, measured along and across the commanded
-#: heading, so they also hold the biped to the turning path. The velocity term weighs twice the
-#: walk's: at 2 the joystick walk went 0.75 and 1.23 m/s asked 0.5 and 1.5, at 4 (2M steps more)
-#: 0.65 and 1.35, its stride held near 1 m at every speed (docs/results.md, "Speeds that follow the
-#: command").
-JOYSTICK = {**WALK, "velocity": 4.0, "turn": 1.0}
+#: heading, so they also hold the biped to the turning path.
+JOYSTICK = {**WALK, "turn": 1.0}
+#: The joystick walk's speed tracked harder, for a walk that already follows commands
+#: (joystick_stand.toml): the velocity term weighs 4. The joystick walk went 0.75 and 1.23 m/s asked
+#: 0.5 and 1.5 with 2, 0.65 and 1.35 with 4 (2M steps more). From a walk trained at one speed it
+#: does not work: every step of a walk that cannot yet follow a command cost more than it earned, and
+#: in joystick.toml its episodes lasted 6 s through 1.6M steps (docs/results.md, "Speeds that follow
+#: the command").
+JOYSTICK_TRACKING = {**JOYSTICK, "velocity": 4.0}
 #: The reward compositions by name: ``[env] reward = "paper_walk"`` picks one (a table of weights
 #: gives any other).
 COMPOSITIONS = {"walk": WALK, "paper_walk": PAPER_WALK, "stand": STAND, "joystick": JOYSTICK,
-                "upright_stand": UPRIGHT_STAND}
+                "joystick_tracking": JOYSTICK_TRACKING, "upright_stand": UPRIGHT_STAND}
 
 
 def reward_table():
