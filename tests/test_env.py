@@ -439,5 +439,5 @@ def test_reward_compositions_by_name_and_the_paper_keeps_its_own():
     assert load_config("paper")["env"]["reward"] == "paper_walk"
     assert {"air_time", "flight"} <= set(rewards.WALK) and rewards.PAPER_WALK["phase_bonus"] > 0
     with pytest.raises(ValueError, match=r"env.reward = 'jog' is not a reward composition; valid: walk, paper_walk, "
-                                         r"stand, joystick, upright_stand or a table"):
+                                         r"stand, joystick, joystick_tracking, upright_stand or a table"):
         resolve_config("walk", {"reward": "jog"})
