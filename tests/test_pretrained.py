@@ -22,8 +22,8 @@ def test_the_shipped_walk_policy_is_a_deterministic_numpy_callable():
     batch = walk(np.stack([obs, obs]))
     assert batch.shape == (2,) + env.action_space.shape and np.allclose(batch[0], action)
     env.step(action)
-    # a clock of a stride a second at 1 m/s, following the commanded speed, paused at rest; and it turns
-    assert walk.env_config == {"gait_period": 1.0, "gait_cadence_exponent": 0.5, "gait_clock_pauses": True,
+    # a clock of a stride a second at 1 m/s, a stride of 1 m at every speed, paused at rest; and it turns
+    assert walk.env_config == {"gait_period": 1.0, "gait_cadence_exponent": 1.0, "gait_clock_pauses": True,
                                "turn_rate": 0.0}
     wrong, _ = gymnasium.make("EduBiped-Walk-v0").reset(seed=0)  # no clock
     with pytest.raises(ValueError, match="it lacks gait_clock and turn_rate; make the env with the env.gait_period"):
