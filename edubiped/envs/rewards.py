@@ -357,7 +357,7 @@ JOYSTICK = {**WALK, "turn": 1.0}
 #: (joystick_stand.toml): the velocity term weighs 4. The joystick walk went 0.75 and 1.23 m/s asked
 #: 0.5 and 1.5 with 2, 0.65 and 1.35 with 4 (2M steps more). From a walk trained at one speed it
 #: does not work: every step of a walk that cannot yet follow a command cost more than it earned, and
-#: in joystick.toml its episodes lasted 6 s through 1.6M steps (docs/results.md, "Speeds that follow
+#: in joystick.toml its episodes lasted 6-8 s through 1.6M steps (docs/results.md, "Speeds that follow
 #: the command").
 JOYSTICK_TRACKING = {**JOYSTICK, "velocity": 4.0}
 #: The reward compositions by name: ``[env] reward = "paper_walk"`` picks one (a table of weights
