@@ -176,6 +176,7 @@ def add_inputs(state, obs_dim):
     starting a stand policy in the walk's env with a clock (120); the shipped walk (120) starting a
     walk that turns (121)."""
     theirs, ours = int(state["obs_dim"]), int(obs_dim)
+    model, normalizer = dict(state["model"]), dict(state["normalizer"])
     if theirs != ours:
         try:
             had, has = parts_of_size(theirs), parts_of_size(ours)
@@ -183,8 +184,7 @@ def add_inputs(state, obs_dim):
             return state
         if any(old and not new for old, new in zip(had, has)):
             return state
-    model, normalizer = dict(state["model"]), dict(state["normalizer"])
-    if theirs != ours:  # where each of the policy's inputs goes in the new observation
+        # where each of the policy's inputs goes in the new observation
         columns = torch.as_tensor(fit_observation(np.arange(ours), theirs))
         for first_layer in ("actor_mean.0.weight", "critic.0.weight"):
             weight = model[first_layer]  # (hidden_units, inputs)
@@ -192,12 +192,11 @@ def add_inputs(state, obs_dim):
         normalizer["mean"] = normalizer["mean"].new_zeros(ours).index_copy(0, columns, normalizer["mean"])
         normalizer["var"] = normalizer["var"].new_ones(ours).index_copy(0, columns, normalizer["var"])
     unvaried = normalizer["var"] < UNVARIED_VARIANCE
-    if bool(unvaried.any()):
-        for first_layer in ("actor_mean.0.weight", "critic.0.weight"):
-            model[first_layer] = model[first_layer].masked_fill(unvaried, 0.0)
-        normalizer["var"] = torch.where(unvaried, torch.ones_like(normalizer["var"]), normalizer["var"])
-    elif theirs == ours:
+    if theirs == ours and not bool(unvaried.any()):
         return state
+    for first_layer in ("actor_mean.0.weight", "critic.0.weight"):
+        model[first_layer] = model[first_layer].masked_fill(unvaried, 0.0)
+    normalizer["var"] = torch.where(unvaried, torch.ones_like(normalizer["var"]), normalizer["var"])
     return dict(state, model=model, normalizer=normalizer, obs_dim=ours)
 
 
