@@ -145,6 +145,10 @@ ENV_KEYS = {
     "gait_cadence_exponent": (float, 0.0, _in(0.0, 2.0),
                               "a float in [0, 2]: α of the gait clock's period P(v̂) = gait_period (1 m/s / v̂)^α at the "
                               "commanded speed v̂ (edubiped.envs.rewards.clock_period); 0 = gait_period at every speed"),
+    "gait_cadence_ramp": (int, 0, _in(0, 10**12),
+                          "env steps >= 0: in training, α grows linearly from 0 to gait_cadence_exponent over the "
+                          "run's first gait_cadence_ramp env steps (edubiped.envs.rewards.ramped_cadence_exponent); "
+                          "0 = gait_cadence_exponent from the start. Evaluation and play use gait_cadence_exponent"),
     "gait_clock_pauses": (bool, False, None,
                           "true or false: true = the gait clock stands still while an agent's commanded speed and "
                           "turn rate are both 0 (a stand has no stride to keep time for)"),

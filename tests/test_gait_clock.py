@@ -183,3 +183,32 @@ def test_the_air_time_asks_for_the_clocks_swing_where_the_cadence_follows_the_sp
     assert air_time(swing, 1.5, 0.0) == pytest.approx(swing - 0.4)  # without α: 0.4 s asked at every speed
     slow = 0.4 * rewards.clock_period(1.0, 0.5, 0.5)  # 0.566 s at 0.5 m/s: a longer stride, a longer swing
     assert air_time(1.0, 0.5, 0.5) == pytest.approx(1.0 - slow) and air_time(2.0, 0.5, 0.5) == pytest.approx(slow)
+
+
+def test_a_ramp_grows_the_cadence_exponent_over_the_first_steps_of_a_training(tmp_path, monkeypatch):
+    """env.gait_cadence_ramp N: α = gait_cadence_exponent · min(n / N, 1) after n env steps of the
+    training, set on the env before each round (the clock then runs at that α's period); evaluation
+    and play keep gait_cadence_exponent."""
+    from edubiped.config import load_config
+    from edubiped.rl.training import train_run
+
+    assert rewards.ramped_cadence_exponent({"gait_cadence_exponent": 1.0, "gait_cadence_ramp": 0}, 5) == 1.0
+    assert rewards.ramped_cadence_exponent({"gait_cadence_exponent": 0.8, "gait_cadence_ramp": 1000}, 250) == 0.2
+    assert rewards.ramped_cadence_exponent({"gait_cadence_exponent": 0.8, "gait_cadence_ramp": 1000}, 3000) == 0.8
+    env = BipedVecEnv(1, "walk", config=dict(gait_period=1.0, gait_cadence_exponent=0.0))
+    env.reset(seed=0)
+    env.set_target_velocity([1.5])
+    env.step(np.zeros((1, 14)))
+    env.set_cadence_exponent(1.0)
+    env.step(np.zeros((1, 14)))  # one decision at a stride a second, one at 1.5 strides a second
+    assert env._out.clock_phase[0] == pytest.approx(env.control_dt * (1.0 + 1.5))
+    assert env.config["gait_cadence_exponent"] == 1.0
+
+    set_to = []
+    monkeypatch.setattr(BipedVecEnv, "set_cadence_exponent", lambda self, exponent: set_to.append(exponent))
+    config = load_config("walk", ["env.num_agents=4", "ppo.buffer_size=128", "ppo.batch_size=64", "ppo.num_layers=1",
+                                  "ppo.hidden_units=16", "ppo.max_steps=512", "run.threads=1",
+                                  "curriculum.enabled=false", "env.gait_cadence_exponent=1.0",
+                                  "env.gait_cadence_ramp=256"])
+    train_run(config, tmp_path / "ramp", echo=lambda line: None, make_plots_at_end=False)
+    assert set_to == [0.0, 0.5, 1.0, 1.0]

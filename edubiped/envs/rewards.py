@@ -209,6 +209,19 @@ def clock_period(gait_period, cadence_exponent, speed):
     return gait_period * (CADENCE_REFERENCE_SPEED / max(abs(speed), CADENCE_SLOWEST)) ** cadence_exponent
 
 
+def ramped_cadence_exponent(env_config, env_steps):
+    """α of ``clock_period`` in training after ``env_steps`` env steps: α_n = α · min(n / N, 1), from 0
+    to ``gait_cadence_exponent`` α over the run's first ``gait_cadence_ramp`` N env steps (N = 0: α
+    throughout). A walk trained at a stride a second (α = 0) meets a cadence that departs from it a
+    little at a time instead of at once.
+
+    >>> ramped_cadence_exponent({"gait_cadence_exponent": 1.0, "gait_cadence_ramp": 400}, 100)
+    0.25
+    """
+    exponent, ramp = float(env_config.get("gait_cadence_exponent", 0.0)), int(env_config.get("gait_cadence_ramp", 0))
+    return exponent if ramp <= 0 else exponent * min(env_steps / ramp, 1.0)
+
+
 @reward_term
 def gait_contact(s, k):
     """Σ_feet ±½: +½ for a foot whose contact is the clock's (the left swings for φ < t_s / P, the right

@@ -178,6 +178,18 @@ class BipedVecEnv:
         """{skill: its resolved configuration}, in the order of ``skills`` (read-only views)."""
         return {name: types.MappingProxyType(config) for name, config in self._skill_configs.items()}
 
+    def set_cadence_exponent(self, exponent):
+        """Set α of the gait clock's period (``env.gait_cadence_exponent``, every skill's) for the next
+        decisions, as a training's ramp asks (``rewards.ramped_cadence_exponent``); the episodes under
+        way go on, their clocks from the phase they reached."""
+        exponent = float(exponent)
+        if exponent == self._rules.cadence_exponent:
+            return
+        self._skill_configs = {name: {**config, "gait_cadence_exponent": exponent}
+                               for name, config in self._skill_configs.items()}
+        self._rules = self._rules._replace(cadence_exponent=exponent)
+        self._rules_fields = tuple(self._rules)
+
     def _set_skill_configs(self, configs):
         """Set every skill's resolved configuration and, from them, the kernels' rules (per-skill
         termination and reward tables, indexed by ``agent_skill``) and output arrays."""

@@ -29,6 +29,7 @@ import torch
 from curriculum import Curriculum, CurriculumMonitor
 from edubiped import config as config_module
 from edubiped.envs import BipedVecEnv
+from edubiped.envs.rewards import ramped_cadence_exponent
 from edubiped.envs.toy import PointMassVecEnv
 from edubiped.files import RESUME_HINT, atomic_write_text
 from edubiped.rl.checkpoints import (CheckpointError, add_inputs, check_compatible, check_network, find_checkpoint,
@@ -209,6 +210,7 @@ def train_run(config, run_dir, resume=False, initialize_from=None, echo=print, m
             monitor.start(name)
 
     interval = config["run"]["checkpoint_interval"]
+    ramp = config["env"].get("gait_cadence_ramp", 0) > 0
     saved_update = logged_update = trainer.updates
     updates_this_call = 0
     main_thread = threading.current_thread() is threading.main_thread()  # signals reach only the main thread
@@ -224,6 +226,8 @@ def train_run(config, run_dir, resume=False, initialize_from=None, echo=print, m
             if stop_at_env_steps is not None and trainer.env_steps >= stop_at_env_steps:
                 break
             steps_before = trainer.env_steps
+            if ramp:  # the gait clock's cadence exponent grown over the run's first steps
+                env.set_cadence_exponent(ramped_cadence_exponent(config["env"], trainer.env_steps))
             row = trainer.train_one_update()
             updates_this_call += 1
             if monitors:  # the curriculum: lesson changes to its file, the state in metrics
