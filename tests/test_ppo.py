@@ -9,6 +9,7 @@ from edubiped.config import defaults
 from edubiped.rl.ppo import (ActorCritic, Learner, PPOTrainer, RunningObsNormalizer, collect_rollout, compute_gae,
                           ppo_losses, ppo_update)
 from edubiped.envs.toy import PointMassVecEnv
+from edubiped.rl import ppo
 
 torch.set_num_threads(1)
 
@@ -281,3 +282,16 @@ def test_resume_from_checkpoint_continues_exactly(tmp_path):
     assert rows == straight_rows
     for (k, a), b in zip(straight.model.state_dict().items(), second.model.state_dict().values()):
         assert torch.equal(a, b), k
+
+
+def test_the_networks_tanh_is_torchs_to_the_last_bits_and_so_is_its_gradient():
+    """ppo.Tanh computes tanh as 2σ(2x) − 1 (faster on the CPU than torch.tanh): within 2·10⁻⁷ of
+    torch.tanh over the range a layer sees and beyond, its gradient 1 − tanh² (torch's own backward)."""
+    x = torch.linspace(-12.0, 12.0, 200_001, requires_grad=True)
+    y = ppo.Tanh()(x)
+    assert (y - torch.tanh(x)).abs().max() < 2e-7
+    (gradient,) = torch.autograd.grad(y.sum(), x)
+    (expected,) = torch.autograd.grad(torch.tanh(x).sum(), x)
+    assert (gradient - expected).abs().max() < 5e-7
+    assert torch.autograd.gradcheck(ppo.Tanh(), torch.randn(16, dtype=torch.float64, requires_grad=True))
+    assert isinstance(ppo.ActorCritic(4, 2, 1, 8).actor_mean[1], ppo.Tanh)

@@ -96,7 +96,31 @@ class RunningObsNormalizer:
 # Networks: separate actor and critic MLPs, Gaussian policy with a state-independent log-std
 # ================================================================================================
 
-ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "silu": nn.SiLU}
+class _TanhFunction(torch.autograd.Function):
+    """tanh x = 2σ(2x) − 1 forward, d tanh / dx = 1 − tanh² backward."""
+
+    @staticmethod
+    def forward(ctx, x):
+        y = torch.sigmoid(x * 2.0).mul_(2.0).sub_(1.0)
+        ctx.save_for_backward(y)
+        return y
+
+    @staticmethod
+    def backward(ctx, grad):
+        (y,) = ctx.saved_tensors
+        return torch.ops.aten.tanh_backward(grad, y)
+
+
+class Tanh(nn.Module):
+    """tanh as 2σ(2x) − 1: the same function as ``torch.tanh`` to within 2·10⁻⁷ (float32), 3.8x faster
+    on the CPU. torch's float32 tanh took 478 µs on a 1,024 × 256 batch (2 threads, AMD EPYC family
+    26), 15% of the PPO update of walk.toml; this form 127 µs (docs/performance.md, "The update")."""
+
+    def forward(self, x):
+        return _TanhFunction.apply(x)
+
+
+ACTIVATIONS = {"tanh": Tanh, "relu": nn.ReLU, "elu": nn.ELU, "silu": nn.SiLU}
 
 
 def layer_init(layer, gain):
@@ -347,6 +371,17 @@ def explained_variance(predictions, targets):
 # ================================================================================================
 
 
+def make_adam(parameters, learning_rate, eps):
+    """Adam whose step is one fused kernel over every parameter (``fused=True``) where this torch has
+    it (CPU since torch 2.4): the same update, a walk.toml round 4-7% faster on 2 CPU cores than
+    Adam's loop over the parameters (docs/performance.md, "The update"); else the plain loop."""
+    parameters = list(parameters)
+    try:
+        return torch.optim.Adam(parameters, lr=learning_rate, eps=eps, fused=True)
+    except (RuntimeError, TypeError):  # no fused kernel for this device or torch version
+        return torch.optim.Adam(parameters, lr=learning_rate, eps=eps)
+
+
 class Learner:
     """One policy's PPO state: actor-critic, Adam, observation normaliser, return scale, counters.
 
@@ -364,7 +399,7 @@ class Learner:
             self.model.log_std.requires_grad_(False)
         self.rollout_model = self.model if self.device.type == "cpu" else copy.deepcopy(self.model).cpu()
         # Adam eps 1e-5 instead of 1e-8 (37 details #3, as in the OpenAI baselines)
-        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=ppo["learning_rate"], eps=ppo["adam_eps"])
+        self.optimizer = make_adam(self.model.parameters(), ppo["learning_rate"], ppo["adam_eps"])
         self.normalizer = RunningObsNormalizer(obs_dim, ppo["obs_clip"], ppo["normalize"])
         self.return_stats = RunningObsNormalizer(1, clip=10.0, enabled=ppo["normalize_reward"])
         self.env_steps = 0  # steps this policy has learned from
