@@ -117,6 +117,8 @@ class Tanh(nn.Module):
     26), 15% of the PPO update of walk.toml; this form 127 µs (docs/performance.md, "The update")."""
 
     def forward(self, x):
+        if not (torch.is_grad_enabled() and x.requires_grad):  # a rollout's pass: the same sum, no autograd node
+            return torch.sigmoid(x * 2.0).mul_(2.0).sub_(1.0)
         return _TanhFunction.apply(x)
 
 
