@@ -114,7 +114,7 @@ class _TanhFunction(torch.autograd.Function):
 class Tanh(nn.Module):
     """tanh as 2σ(2x) − 1: the same function as ``torch.tanh`` to within 2·10⁻⁷ (float32), 3.8x faster
     on the CPU. torch's float32 tanh took 478 µs on a 1,024 × 256 batch (2 threads, AMD EPYC family
-    26), 15% of the PPO update of walk.toml; this form 127 µs (docs/performance.md, "The update")."""
+    26), 15% of the PPO update of walk.toml; this form 127 µs (docs/performance.md, "Training")."""
 
     def forward(self, x):
         if not (torch.is_grad_enabled() and x.requires_grad):  # a rollout's pass: the same sum, no autograd node
@@ -376,7 +376,7 @@ def explained_variance(predictions, targets):
 def make_adam(parameters, learning_rate, eps):
     """Adam whose step is one fused kernel over every parameter (``fused=True``) where this torch has
     it (CPU since torch 2.4): the same update, a walk.toml round 4-7% faster on 2 CPU cores than
-    Adam's loop over the parameters (docs/performance.md, "The update"); else the plain loop."""
+    Adam's loop over the parameters (docs/performance.md, "Training"); else the plain loop."""
     parameters = list(parameters)
     try:
         return torch.optim.Adam(parameters, lr=learning_rate, eps=eps, fused=True)
