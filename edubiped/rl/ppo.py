@@ -96,12 +96,17 @@ class RunningObsNormalizer:
 # Networks: separate actor and critic MLPs, Gaussian policy with a state-independent log-std
 # ================================================================================================
 
+def _tanh_by_sigmoid(x):
+    """tanh x = 2σ(2x) − 1."""
+    return torch.sigmoid(x * 2.0).mul_(2.0).sub_(1.0)
+
+
 class _TanhFunction(torch.autograd.Function):
     """tanh x = 2σ(2x) − 1 forward, d tanh / dx = 1 − tanh² backward."""
 
     @staticmethod
     def forward(ctx, x):
-        y = torch.sigmoid(x * 2.0).mul_(2.0).sub_(1.0)
+        y = _tanh_by_sigmoid(x)
         ctx.save_for_backward(y)
         return y
 
@@ -118,7 +123,7 @@ class Tanh(nn.Module):
 
     def forward(self, x):
         if not (torch.is_grad_enabled() and x.requires_grad):  # a rollout's pass: the same sum, no autograd node
-            return torch.sigmoid(x * 2.0).mul_(2.0).sub_(1.0)
+            return _tanh_by_sigmoid(x)
         return _TanhFunction.apply(x)
 
 
