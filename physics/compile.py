@@ -11,10 +11,12 @@ plain ``njit``; they may call these kernels, never the reverse.
 """
 import hashlib
 import os
+import time
 from pathlib import Path
 
 import numba
 from numba import njit
+from numba.core.dispatcher import Dispatcher
 
 
 def key_numba_cache(name, folders):
@@ -65,11 +67,86 @@ def entry_point(kernel, args):
     (tuples of some 60 arrays) that takes longer than a physics sub-step. Reuse the function only
     with arguments of exactly these types (the same arrays, or arrays of the same dtype, number of
     dimensions, layout and writability): it does not check them. Returns ``kernel`` itself under
-    NUMBA_DISABLE_JIT=1, or if numba's dispatch table does not list these types.
+    NUMBA_DISABLE_JIT=1, or if numba's dispatch table does not list these types; while kernels run
+    as Python (``run_as_python_until``), a function that calls the Python until the switch and then
+    finds the machine code.
     """
     overloads = getattr(kernel, "overloads", None)
     if overloads is None:
         return kernel
+    if running_as_python():  # the machine code is still being compiled elsewhere
+        return _EntryPointLater(kernel)
     types = tuple(kernel.typeof_pyval(value) for value in args)
     kernel.compile(types)
     return overloads[types].entry_point if types in overloads else kernel
+
+
+# ---- Running as Python while the machine code is compiled elsewhere ----------------------------
+#
+# Compiling the kernels of a program the first time takes numba about a minute; the same kernels
+# run as the Python they are written in from the first call, bit for bit the same arithmetic (numba
+# compiles what the Python does, without fast-math), about a hundred times slower. So a first run
+# can start at once as Python while another process fills the on-disk cache, and switch to the
+# machine code when the cache is full. Numba's dispatcher, called from Python with argument types it
+# has not compiled, asks its ``_compile_for_args`` for a function to call; while a switch is pending
+# that answer is the Python function itself, so every kernel, and every kernel it calls, runs as
+# Python and nothing is compiled in this process. Afterwards the same call loads the machine code
+# from the cache.
+
+_as_python_until = None   # the ready() of run_as_python_until while it has not returned True
+_next_check, _check_every = 0.0, 0.5  # when to ask it next, and how often (s)
+_compile_for_args = Dispatcher._compile_for_args
+
+
+def run_as_python_until(ready, check_every=0.5):
+    """Run every numba kernel of this process as Python until ``ready()`` returns True, then as
+    machine code (loaded from numba's on-disk cache if another process put it there, else compiled
+    here as usual). ``ready`` is asked at most every ``check_every`` seconds, at a kernel's call.
+
+    Meant for a first run, while another process compiles the same kernels into the cache
+    (``edubiped.envs.warmup``); results are the same either way. Does nothing under
+    ``NUMBA_DISABLE_JIT=1``, where every kernel is Python anyway.
+
+    >>> run_as_python_until(lambda: compiler.poll() is not None)   # doctest: +SKIP
+    """
+    global _as_python_until, _next_check, _check_every
+    if numba.config.DISABLE_JIT:
+        return
+    _as_python_until, _next_check, _check_every = ready, 0.0, check_every
+    Dispatcher._compile_for_args = _python_while_pending
+
+
+def running_as_python():
+    """True while ``run_as_python_until``'s ``ready()`` has not yet returned True."""
+    global _as_python_until, _next_check
+    if _as_python_until is None:
+        return False
+    now = time.monotonic()
+    if now >= _next_check:
+        _next_check = now + _check_every
+        if _as_python_until():
+            _as_python_until = None
+            Dispatcher._compile_for_args = _compile_for_args
+            return False
+    return True
+
+
+def _python_while_pending(dispatcher, *args, **kws):
+    if running_as_python():
+        return dispatcher.py_func  # numba's dispatcher calls what this returns with the arguments
+    return _compile_for_args(dispatcher, *args, **kws)
+
+
+class _EntryPointLater:
+    """What ``entry_point`` gives while kernels run as Python: ``kernel``'s Python function until the
+    switch, then the machine code's entry point for the arguments of the first call after it."""
+
+    def __init__(self, kernel):
+        self.kernel, self.function = kernel, None
+
+    def __call__(self, *args):
+        if self.function is None:
+            if running_as_python():
+                return self.kernel.py_func(*args)
+            self.function = entry_point(self.kernel, args)
+        return self.function(*args)

@@ -1,5 +1,5 @@
 """`edubiped bench physics`: µs per biped step against MuJoCo's mj_step, steps/s for 1, 8 and 64
-copies, ABA, compile times (docs/performance.md)."""
+copies, ABA, compile times, a first step on an empty cache (docs/performance.md)."""
 import os
 import subprocess
 import sys
@@ -36,6 +36,27 @@ def jit_times(agents=1):
         cold = _compile_seconds(cache_dir, agents)
         warm = _compile_seconds(cache_dir, agents)
     return cold, warm
+
+
+_FIRST_STEP_SNIPPET = (
+    "import time; t = time.perf_counter(); import numpy as np, gymnasium, edubiped, physics.compile as c; "
+    "env = gymnasium.make('EduBiped-Walk-v0'); env.reset(seed=0); a = np.zeros(env.action_space.shape); "
+    "env.step(a); first = time.perf_counter() - t\n"
+    "while c.running_as_python(): env.step(a)\n"
+    "print(first, time.perf_counter() - t)"
+)
+
+
+def first_step_times():
+    """(first step, machine code) seconds from the start of a fresh process with an empty numba cache
+    to ``gymnasium.make("EduBiped-Walk-v0")``'s first step, and to its switch to the machine code a
+    background process compiled meanwhile (edubiped/envs/warmup.py)."""
+    with tempfile.TemporaryDirectory() as cache_dir:
+        env = {key: value for key, value in os.environ.items() if key != "EDUBIPED_COMPILE"}
+        out = subprocess.run([sys.executable, "-c", _FIRST_STEP_SNIPPET], env=dict(env, NUMBA_CACHE_DIR=cache_dir),
+                             capture_output=True, text=True, timeout=900, check=True)
+    first, compiled = out.stdout.strip().splitlines()[-1].split()
+    return float(first), float(compiled)
 
 
 def _random_targets(model, rng, n):
@@ -163,6 +184,7 @@ def bench_physics(copies=(1, 8, 64), with_jit=True):
     if with_jit:
         result["jit_cold_s"], result["jit_warm_s"] = jit_times(agents=1)
         result["jit_cold_parallel_s"], result["jit_warm_parallel_s"] = jit_times(agents=8)
+        result["first_step_cold_s"], result["first_step_compiled_s"] = first_step_times()
     return result
 
 
@@ -180,4 +202,8 @@ def physics_table(result):
         rows.append(("jit_warm_s (1 agent, on-disk cache)", f"{result['jit_warm_s']:.1f} s"))
         rows.append(("jit_cold_parallel_s (8 agents, empty cache)", f"{result['jit_cold_parallel_s']:.1f} s"))
         rows.append(("jit_warm_parallel_s (8 agents, on-disk cache)", f"{result['jit_warm_parallel_s']:.1f} s"))
+    if "first_step_cold_s" in result:
+        rows.append(("first_step_cold_s (gymnasium.make, empty cache: as Python)", f"{result['first_step_cold_s']:.1f} s"))
+        rows.append(("first_step_compiled_s (its switch to the background's machine code)",
+                     f"{result['first_step_compiled_s']:.1f} s"))
     return format_table(rows)

@@ -12,7 +12,7 @@ def register(main, bench):
 
     @bench.command("physics")
     @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of a table.")
-    @click.option("--no-jit-times", is_flag=True, help="Skip the cold/warm compile measurement (two subprocesses).")
+    @click.option("--no-jit-times", is_flag=True, help="Skip the compile measurements (five fresh processes on empty or warm caches; minutes).")
     def bench_physics_command(as_json, no_jit_times):
         """Physics speed: µs per biped step, steps/s for 1, 8 and 64 copies, ABA, compile times."""
         from edubiped.bench import physics, tables

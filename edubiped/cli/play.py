@@ -92,6 +92,7 @@ def register(main, bench):
             raise click.UsageError(f"--speed and {option} both set the target speed: give one of them")
 
         from edubiped.config import ConfigError
+        from edubiped.envs.warmup import start_if_cold
         from edubiped.playing import UnknownSkill, choose
         from edubiped.rl.checkpoints import CheckpointError
 
@@ -108,6 +109,8 @@ def register(main, bench):
             schedule = _parse_commands(playable.default_schedule)
 
         from edubiped.render.player import play
+
+        start_if_cold()  # a first run moves at once, as Python, while the kernels compile elsewhere
 
         def report(episode, summary):
             switches = "".join(f", {name} at {time:.1f} s" for time, name in summary["skills"][1:])

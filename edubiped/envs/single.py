@@ -5,6 +5,7 @@ import numpy as np
 import physics
 from edubiped.envs.config import SKILLS, resolve_config
 from edubiped.envs.vector import BipedVecEnv
+from edubiped.envs.warmup import start_if_cold
 
 class BipedEnv(gymnasium.Env):
     """One biped agent as a ``gymnasium.Env`` (see ``BipedVecEnv`` for the dynamics).
@@ -21,6 +22,7 @@ class BipedEnv(gymnasium.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
+        start_if_cold()  # a first run: Python at once while the kernels compile elsewhere (envs/warmup.py)
         self._vec = BipedVecEnv(1, skill=skill, config=config, autoreset=False, curriculum=curriculum)
         self.skills = SKILLS
         self.observation_space = self._vec.single_observation_space
