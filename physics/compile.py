@@ -85,7 +85,7 @@ def entry_point(kernel, args):
 #
 # Compiling the kernels of a program the first time takes numba about a minute; the same kernels
 # run as the Python they are written in from the first call, bit for bit the same arithmetic (numba
-# compiles what the Python does, without fast-math), about a hundred times slower. So a first run
+# compiles what the Python does, without fast-math), some 200 times slower (docs/performance.md). So a first run
 # can start at once as Python while another process fills the on-disk cache, and switch to the
 # machine code when the cache is full. Numba's dispatcher, called from Python with argument types it
 # has not compiled, asks its ``_compile_for_args`` for a function to call; while a switch is pending
