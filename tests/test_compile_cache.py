@@ -92,9 +92,10 @@ deadline = time.monotonic() + 800
 while physics.compile.running_as_python():
     assert time.monotonic() < deadline, "the background compile did not finish"
     env.step(np.zeros(env.action_space.shape))
-assert warmup._started.returncode == 0 and os.path.exists(warmup.stamp_path())
+assert os.path.exists(warmup.stamp_path("env")), "switched without the single agent's kernels"
 env.step(np.zeros(env.action_space.shape))
 assert physics.simulate.step_kernel.overloads, "no machine code after the switch"
+warmup._started.kill()  # it goes on to a training's kernels: not needed here
 print("ok")
 """
 

@@ -1,18 +1,24 @@
 """A first run in seconds: the env as Python while a background process compiles it.
 
-On a machine whose numba cache does not yet hold the env's kernels, the first ``BipedEnv`` (what
-``gymnasium.make("EduBiped-Walk-v0")`` builds) and the first ``edubiped play`` would wait about a
-minute for numba before the biped moves (``jit_cold_s``, docs/performance.md). Instead,
-``start_if_cold`` starts ``python -m edubiped.envs.warmup``, which compiles the single-agent env's
-kernels into the on-disk cache, and runs this process's kernels as Python until it is done
-(``physics.compile.run_as_python_until``): the first step comes within a second, the biped runs
-slower than real time for that minute, then at full speed from the cache. The arithmetic is the same
-both ways, bit for bit (tests/test_compile_cache.py).
+On a machine whose numba cache does not yet hold the env's kernels, a first ``BipedEnv`` (what
+``gymnasium.make("EduBiped-Walk-v0")`` builds) or ``edubiped play`` would wait about a minute for
+numba before the biped moves (``jit_cold_s``, docs/performance.md). Instead,
+``start_if_cold`` starts ``python -m edubiped.envs.warmup``, which compiles the env's kernels into
+the on-disk cache, first for one agent, then for a training's many, and runs this process's kernels
+as Python until the single agent's are there (``physics.compile.run_as_python_until``): the first
+step comes within a second, the biped runs slower than real time for that minute, then at full
+speed from the cache. The arithmetic is the same both ways (tests/test_compile_cache.py). The
+process goes on to compile a training's kernels, so that a first ``edubiped train`` after a first
+``play`` starts from a warm cache.
 
-A file named after the CPU in the keyed cache folder (``edubiped.NUMBA_CACHE_DIR``) marks a cache that
-holds them; a changed source gets a new folder, so an edit warms up again. Trainings and the tests
-compile in the foreground as before (many agents, a parallel stepper): only the single-agent env and
-``play`` call ``start_if_cold``. ``EDUBIPED_COMPILE=foreground`` turns it off.
+A training itself compiles in the foreground: its 16 agents as Python beside the background's
+compile, walk.toml's first round ended after 4 min 11 s, against 2 min 13 s compiled in the
+foreground (the same returns; both beside another training, docs/performance.md).
+
+A file per phase, named after the CPU, in the keyed cache folder (``edubiped.NUMBA_CACHE_DIR``) marks
+a cache that holds that phase's kernels; a changed source gets a new folder, so an edit warms up
+again. ``BipedEnv`` and ``edubiped play`` call ``start_if_cold``; trainings, the suite and
+everything else compile in the foreground, as does ``EDUBIPED_COMPILE=foreground``.
 """
 import hashlib
 import os
@@ -26,9 +32,13 @@ import physics.compile
 
 _started = None  # this process's compiler (a Popen), once started
 
+#: What the background compiles, in this order, each marked done by its own stamp: the single-agent
+#: env (``gymnasium.make``, ``edubiped play``), then a training's many agents (the parallel stepper).
+PHASES = ("env", "training")
 
-def stamp_path():
-    """The file that marks the keyed cache folder as holding the env's kernels for this CPU, or None
+
+def stamp_path(phase="env"):
+    """The file that marks the keyed cache folder as holding ``phase``'s kernels for this CPU, or None
     where numba has no keyed folder (it then caches beside the sources)."""
     import edubiped
     from llvmlite import binding
@@ -36,48 +46,52 @@ def stamp_path():
     if edubiped.NUMBA_CACHE_DIR is None:
         return None
     cpu = f"{binding.get_host_cpu_name()} {binding.get_host_cpu_features().flatten()}"
-    return os.path.join(edubiped.NUMBA_CACHE_DIR, f"env-compiled-{hashlib.sha1(cpu.encode()).hexdigest()[:12]}")
+    return os.path.join(edubiped.NUMBA_CACHE_DIR, f"{phase}-compiled-{hashlib.sha1(cpu.encode()).hexdigest()[:12]}")
 
 
-def start_if_cold():
-    """Where the cache is cold, start compiling the env in the background and run as Python until it
-    is done (module docstring); else, or under ``EDUBIPED_COMPILE=foreground`` or
+def start_if_cold(phase="env"):
+    """Where the cache lacks ``phase``'s kernels, start compiling them in the background and run as
+    Python until they are there (module docstring); else, or under ``EDUBIPED_COMPILE=foreground`` or
     ``NUMBA_DISABLE_JIT=1``, nothing. Says so in one line on stderr."""
     global _started
     if _started is not None or numba.config.DISABLE_JIT or os.environ.get("EDUBIPED_COMPILE") == "foreground":
         return
-    stamp = stamp_path()
+    stamp = stamp_path(phase)
     if stamp is None or os.path.exists(stamp):
         return
-    _started = subprocess.Popen([sys.executable, "-m", "edubiped.envs.warmup", stamp],
+    _started = subprocess.Popen([sys.executable, "-m", "edubiped.envs.warmup", os.path.dirname(stamp)],
                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                 env=dict(os.environ, EDUBIPED_COMPILE="foreground"))
     print("edubiped: first run of this version on this machine: compiling the simulator in the background "
           "(about a minute); until then it runs as Python, slower than real time", file=sys.stderr)
-    physics.compile.run_as_python_until(lambda: _started.poll() is not None)
+    physics.compile.run_as_python_until(lambda: os.path.exists(stamp) or _started.poll() is not None)
 
 
-def compile_env():
-    """Compile what the single-agent env runs into the on-disk cache: the walk and the stand as
-    ``gymnasium.make`` builds them (one agent, no autoreset). ``edubiped play``'s biped (both skills
-    in one env) runs the same kernels: after this its first steps compile under a second more."""
+def compile_phase(phase):
+    """Compile ``phase``'s kernels into the on-disk cache by running them: for "env" the walk and the
+    stand as ``gymnasium.make`` builds them (one agent, no autoreset; ``edubiped play``'s biped, both
+    skills in one env, runs the same kernels and compiles under a second more), for "training" 16
+    agents with autoreset on numba's threads, as ``edubiped train`` steps them (walk.toml and
+    joystick_stand.toml then compile about a second more)."""
     import numpy as np
 
     from edubiped.envs.vector import BipedVecEnv
 
-    for skill in ("walk", "stand"):
-        env = BipedVecEnv(1, skill=skill, autoreset=False)
+    runs = [(1, "walk", False), (1, "stand", False)] if phase == "env" else [(16, "walk", True)]
+    for agents, skill, autoreset in runs:
+        env = BipedVecEnv(agents, skill=skill, autoreset=autoreset)
         env.reset(seed=0)
         for _ in range(2):
-            env.step(np.zeros((1,) + env.single_action_space.shape))
+            env.step(np.zeros((agents,) + env.single_action_space.shape))
 
 
-def main(stamp):
-    compile_env()
-    folder = os.path.dirname(stamp)
-    with tempfile.NamedTemporaryFile("w", dir=folder, delete=False) as out:  # atomic: whole or absent
-        out.write("the env's kernels are in this cache folder for this CPU (edubiped.envs.warmup)\n")
-    os.replace(out.name, stamp)
+def main(folder):
+    for phase in PHASES:
+        compile_phase(phase)
+        stamp = stamp_path(phase)
+        with tempfile.NamedTemporaryFile("w", dir=folder, delete=False) as out:  # atomic: whole or absent
+            out.write(f"this cache folder holds the {phase} kernels for this CPU (edubiped.envs.warmup)\n")
+        os.replace(out.name, stamp)
 
 
 if __name__ == "__main__":
