@@ -15,7 +15,7 @@ A training itself compiles in the foreground: its 16 agents as Python beside the
 compile, walk.toml's first round ended after 4 min 11 s, against 2 min 13 s compiled in the
 foreground (the same returns; both beside another training, docs/performance.md).
 
-A file per phase, named after the CPU, in the keyed cache folder (``edubiped.NUMBA_CACHE_DIR``) marks
+A file per phase, named after the CPU, Python and numba, in the keyed cache folder (``edubiped.NUMBA_CACHE_DIR``) marks
 a cache that holds that phase's kernels; a changed source gets a new folder, so an edit warms up
 again. ``BipedEnv`` and ``edubiped play`` call ``start_if_cold``; trainings, the suite and
 everything else compile in the foreground, as does ``EDUBIPED_COMPILE=foreground``.
@@ -38,14 +38,16 @@ PHASES = ("env", "training")
 
 
 def stamp_path(phase="env"):
-    """The file that marks the keyed cache folder as holding ``phase``'s kernels for this CPU, or None
-    where numba has no keyed folder (it then caches beside the sources)."""
+    """The file that marks the keyed cache folder as holding ``phase``'s kernels for this CPU, Python
+    and numba (numba's cache keys its files by all three), or None where numba has no keyed folder
+    (it then caches beside the sources)."""
     import edubiped
     from llvmlite import binding
 
     if edubiped.NUMBA_CACHE_DIR is None:
         return None
-    cpu = f"{binding.get_host_cpu_name()} {binding.get_host_cpu_features().flatten()}"
+    cpu = (f"{binding.get_host_cpu_name()} {binding.get_host_cpu_features().flatten()} "
+           f"{sys.version_info[:2]} {numba.__version__}")
     return os.path.join(edubiped.NUMBA_CACHE_DIR, f"{phase}-compiled-{hashlib.sha1(cpu.encode()).hexdigest()[:12]}")
 
 
