@@ -61,9 +61,12 @@ def start_if_cold(phase="env"):
     stamp = stamp_path(phase)
     if stamp is None or os.path.exists(stamp):
         return
-    _started = subprocess.Popen([sys.executable, "-m", "edubiped.envs.warmup", os.path.dirname(stamp)],
-                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                env=dict(os.environ, EDUBIPED_COMPILE="foreground"))
+    try:
+        _started = subprocess.Popen([sys.executable, "-m", "edubiped.envs.warmup", os.path.dirname(stamp)],
+                                    stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                    env=dict(os.environ, EDUBIPED_COMPILE="foreground"))
+    except OSError:  # no interpreter to start (an embedded Python): compile here, as before
+        return
     print("edubiped: first run of this version on this machine: compiling the simulator in the background "
           "(about a minute); until then it runs as Python, slower than real time", file=sys.stderr)
     physics.compile.run_as_python_until(lambda: os.path.exists(stamp) or _started.poll() is not None)
