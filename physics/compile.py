@@ -95,7 +95,9 @@ def entry_point(kernel, args):
 
 _as_python_until = None   # the ready() of run_as_python_until while it has not returned True
 _next_check, _check_every = 0.0, 0.5  # when to ask it next, and how often (s)
-_compile_for_args = Dispatcher._compile_for_args
+_compile_for_args = getattr(Dispatcher, "_compile_for_args", None)  # a private method (numba 0.68)
+#: Whether this numba lets kernels run as Python on demand (``run_as_python_until``).
+CAN_RUN_AS_PYTHON = _compile_for_args is not None and not numba.config.DISABLE_JIT
 
 
 def run_as_python_until(ready, check_every=0.5):
@@ -104,13 +106,14 @@ def run_as_python_until(ready, check_every=0.5):
     here as usual). ``ready`` is asked at most every ``check_every`` seconds, at a kernel's call.
 
     Meant for a first run, while another process compiles the same kernels into the cache
-    (``edubiped.envs.warmup``); results are the same either way. Does nothing under
-    ``NUMBA_DISABLE_JIT=1``, where every kernel is Python anyway.
+    (``edubiped.envs.warmup``); results are the same either way. Does nothing where
+    ``CAN_RUN_AS_PYTHON`` is False: under ``NUMBA_DISABLE_JIT=1``, where every kernel is Python
+    anyway, or with a numba whose dispatcher has no ``_compile_for_args``.
 
     >>> run_as_python_until(lambda: compiler.poll() is not None)   # doctest: +SKIP
     """
     global _as_python_until, _next_check, _check_every
-    if numba.config.DISABLE_JIT:
+    if not CAN_RUN_AS_PYTHON:
         return
     _as_python_until, _next_check, _check_every = ready, 0.0, check_every
     Dispatcher._compile_for_args = _python_while_pending

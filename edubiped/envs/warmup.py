@@ -15,10 +15,11 @@ A training itself compiles in the foreground: its 16 agents as Python beside the
 compile, walk.toml's first round ended after 4 min 11 s, against 2 min 13 s compiled in the
 foreground (the same returns; both beside another training, docs/performance.md).
 
-A file per phase, named after the CPU, Python and numba, in the keyed cache folder (``edubiped.NUMBA_CACHE_DIR``) marks
-a cache that holds that phase's kernels; a changed source gets a new folder, so an edit warms up
-again. ``BipedEnv`` and ``edubiped play`` call ``start_if_cold``; trainings, the suite and
-everything else compile in the foreground, as does ``EDUBIPED_COMPILE=foreground``.
+A file per phase, named after the CPU, Python and numba, in the keyed cache folder
+(``edubiped.NUMBA_CACHE_DIR``) marks a cache that holds that phase's kernels; a changed source gets
+a new folder, so an edit warms up again. ``BipedEnv`` and ``edubiped play`` call
+``start_if_cold``; trainings, the suite and everything else compile in the foreground, as does
+``EDUBIPED_COMPILE=foreground``.
 """
 import hashlib
 import os
@@ -53,10 +54,12 @@ def stamp_path(phase="env"):
 
 def start_if_cold(phase="env"):
     """Where the cache lacks ``phase``'s kernels, start compiling them in the background and run as
-    Python until they are there (module docstring); else, or under ``EDUBIPED_COMPILE=foreground`` or
-    ``NUMBA_DISABLE_JIT=1``, nothing. Says so in one line on stderr."""
+    Python until they are there (module docstring); else, or under ``EDUBIPED_COMPILE=foreground``,
+    ``NUMBA_DISABLE_JIT=1`` or a numba that cannot (``physics.compile.CAN_RUN_AS_PYTHON``), nothing.
+    Says so in one line on stderr."""
     global _started
-    if _started is not None or numba.config.DISABLE_JIT or os.environ.get("EDUBIPED_COMPILE") == "foreground":
+    if (_started is not None or not physics.compile.CAN_RUN_AS_PYTHON
+            or os.environ.get("EDUBIPED_COMPILE") == "foreground"):
         return
     stamp = stamp_path(phase)
     if stamp is None or os.path.exists(stamp):
