@@ -59,5 +59,8 @@ def test_a_sequence_that_cannot_run_is_one_line_before_anything_trains(tmp_path,
 
 def test_the_shipped_sequence_loads():
     stages = load_sequence("biped")
-    assert [stage.config for stage in stages] == ["walk", "joystick", "joystick_stand"]
-    assert stages[-1].initialize_from == ("walk=joystick", "stand=joystick")  # from scratch: no shipped policy
+    assert [stage.config for stage in stages] == ["walk", "joystick", "joystick_stand", "joystick_stand",
+                                                  "joystick_stand"]
+    assert stages[2].initialize_from == ("walk=joystick", "stand=joystick")  # from scratch: no shipped policy
+    assert [stage.initialize_from for stage in stages[3:]] == [("walk=cadence_0.5", "stand=cadence_0.5"),
+                                                               ("walk=cadence_0.75", "stand=cadence_0.75")]
