@@ -59,8 +59,7 @@ def test_a_sequence_that_cannot_run_is_one_line_before_anything_trains(tmp_path,
 
 def test_the_shipped_sequence_loads():
     stages = load_sequence("biped")
-    assert [stage.config for stage in stages] == ["walk", "joystick", "joystick_stand", "joystick_stand",
-                                                  "joystick_stand"]
+    assert [stage.config for stage in stages] == ["walk", "joystick"] + ["joystick_stand"] * 4
     assert stages[2].initialize_from == ("walk=joystick", "stand=joystick")  # from scratch: no shipped policy
-    assert [stage.initialize_from for stage in stages[3:]] == [("walk=cadence_0.5", "stand=cadence_0.5"),
-                                                               ("walk=cadence_0.75", "stand=cadence_0.75")]
+    for before, stage in zip(stages[2:], stages[3:]):  # each from the one before
+        assert stage.initialize_from == (f"walk={before.name}", f"stand={before.name}")
