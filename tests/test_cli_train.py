@@ -280,3 +280,14 @@ def test_bench_walker_finds_the_first_checkpoint_that_walks_alone(tmp_path):
     assert "none of 2 checkpoints walks" in table
     result = runner.invoke(main, ["bench", "walker", str(tmp_path)])
     assert result.exit_code == 1 and "no checkpoints/step_<N>.pt" in result.output and "Traceback" not in result.output
+
+
+def test_a_missing_start_leaves_no_run_folder(tmp_path):
+    """A mistyped --initialize-from is one line before anything is written: the same command with the
+    right source then runs without --force."""
+    runner = CliRunner()
+    assert train(runner, tmp_path, "--run-id", "src", "--max-steps", "512").exit_code == 0
+    result = train(runner, tmp_path, "--run-id", "dst", "--max-steps", "512", "--initialize-from", "walk=src")
+    assert result.exit_code == 1 and "single-skill run takes --initialize-from RUN" in result.output
+    assert "Traceback" not in result.output and not (tmp_path / "dst").exists()
+    assert train(runner, tmp_path, "--run-id", "dst", "--max-steps", "512", "--initialize-from", "src").exit_code == 0

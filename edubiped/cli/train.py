@@ -18,6 +18,26 @@ def _format_value(value):
     return str(value)
 
 
+def _check_sources(initialize_from, multiskill, results_dir):
+    """Each ``--initialize-from`` source found before the run folder is made, so that a mistyped one
+    leaves nothing behind (a run folder that only ``--force`` would clear): CheckpointError in one line."""
+    from edubiped.config import ConfigError
+    from edubiped.rl.checkpoints import CheckpointError, find_checkpoint
+
+    for text in initialize_from:
+        name, sep, source = text.partition("=")
+        if multiskill and not (sep and name and source):
+            raise ConfigError(f"--initialize-from {text!r}: a multi-skill run takes POLICY=RUN, "
+                              "e.g. walk=results/walk-3M")
+        try:
+            find_checkpoint(source if multiskill else text, "latest", results_dir)
+        except CheckpointError as error:
+            if not multiskill and "=" in text:
+                raise CheckpointError(f"{error}; a single-skill run takes --initialize-from RUN "
+                                      "(POLICY=RUN is for multi-skill runs)") from None
+            raise
+
+
 def _train_summary(run_dir, trainer, progress):
     """The lines `train` ends with: where the run is, what this call did, the headline returns."""
     from edubiped.progress import format_seconds
@@ -168,6 +188,7 @@ def register(main, bench):
                 if len(initialize_from) > 1 and "multiskill" not in config:
                     raise click.UsageError("a single-skill run takes one --initialize-from RUN "
                                            "(POLICY=RUN, once per policy, is for multi-skill runs)")
+                _check_sources(initialize_from, "multiskill" in config, results_dir)
             with RunLock(run_dir_path(results_dir, run_id), echo=click.echo):
                 run_dir = prepare_run_dir(results_dir, run_id, resume=resume, force=force)
                 if resume:
