@@ -12,10 +12,11 @@ and observation normaliser) as a callable from an observation of the Gymnasium e
     obs, reward, terminated, truncated, info = env.step(walk(obs))
 
 ``acceptance(...)`` runs the shipped policies unassisted, deterministic, one episode per seed, and
-checks the acceptance figures (``ACCEPTANCE`` below, the one table of them): the walk at 1.0 m/s with
+checks the acceptance figures (the constants below, the one table of them): the walk at 1.0 m/s with
 its gait figures (``edubiped.biped.gait``); following the commanded speed at 0.5, 1.0 and 1.5 m/s
-and turning at ±0.5 rad/s; pushed while walking; the stand upright and still, and pushed; stand and
-walk switched every 2-4 s; and a scripted drive through speeds, turns and stands (``DRIVE``).
+and turning at ±0.5 rad/s; pushed while walking; slowing from 1.5 to 0.5 m/s at once (``SLOWING``);
+the stand upright and still, and pushed; stand and walk switched every 2-4 s; and a scripted drive
+through speeds, turns and stands (``DRIVE``).
 ``edubiped evaluate --pretrained`` prints them. A skill with no shipped policy is reported as not
 shipped, never passed.
 """
@@ -142,6 +143,13 @@ GAIT = {"pelvis_height_ratio": 0.9, "flight_fraction": 0.05, "strides_per_second
 TRACKING = {"speeds": (0.5, 1.0, 1.5), "speed_tolerance": 0.1, "turns": (0.5, -0.5), "turn_speed": 1.0,
             "turn_seconds": 12.0, "turn_settle": 2.0, "turn_tolerance": 0.1}
 STAND = {"pelvis_height_ratio": 0.95, "mean_abs_velocity": 0.05}  # upright and still
+#: Slowing from the top speed at once: the walk at ``from`` m/s, then at one of ``at`` (s, four moments
+#: of a stride at that speed) the command drops to ``to`` m/s, turning at each of ``turns`` rad/s (0 only
+#: for a walk that does not turn), ``seconds`` each; ``share`` of these episodes survive. The drive
+#: slows so once per stride moment and seed, so its 10 seeds run nearly one trajectory; this asks it of
+#: every moment and turn (docs/results.md, "Slowing from the top speed").
+SLOWING = {"from": 1.5, "to": 0.5, "at": (5.0, 5.25, 5.5, 5.75), "turns": (-0.5, 0.0, 0.5), "seconds": 12.0,
+           "share": 0.9}
 #: The scripted drive (``edubiped play``'s recording of a walk that turns: walk, turn left, speed up,
 #: slow down turning right, stand, walk, ...) for DRIVE_SECONDS.
 DRIVE = DRIVE_SCHEDULE
@@ -215,7 +223,7 @@ def _summary(episodes, seeds, seconds):
 
 #: The rows of ``acceptance``'s report, in order.
 CHECKS = ("walk", "follow_speed_0.5", "follow_speed_1.0", "follow_speed_1.5", "turn_left", "turn_right",
-          "walk_pushed", "stand", "stand_pushed", "switching", "drive")
+          "walk_pushed", "slow_down", "stand", "stand_pushed", "switching", "drive")
 
 
 def _survive_all(row):
@@ -290,6 +298,7 @@ def acceptance(seeds=10, seconds=20.0, first_seed=0, policies=None, switching_se
         row["checks"] = {f"survive {need} of {seeds} under {WALK_PUSH['force']:g} N pushes for "
                          f"{WALK_PUSH['duration']:g} s every {WALK_PUSH['every']:g} s": row["survived"] >= need}
         report["walk_pushed"] = row
+        report["slow_down"] = _slow_down(walk, seeds, first_seed, clock, command_keys, turning)
     if "stand" in policies:
         for name, push in (("stand", None), ("stand_pushed", PUSH)):
             episodes, gait = _episodes("stand", policies["stand"], seeds, seconds, first_seed, push=push, gait=True,
@@ -343,6 +352,25 @@ def acceptance(seeds=10, seconds=20.0, first_seed=0, policies=None, switching_se
         elif name not in report:
             report[name] = {"shipped": False, "passed": False}
     return {name: report[name] for name in CHECKS}
+
+
+def _slow_down(walk, seeds, first_seed, clock, command_keys, turning):
+    """The ``SLOWING`` check: ``seeds`` episodes for each moment and turn rate, pooled."""
+    pooled, schedules = [], []
+    for at in SLOWING["at"]:
+        for rate in (SLOWING["turns"] if turning else (0.0,)):
+            schedules.append(f"0:{SLOWING['from']:g},{at:g}:{SLOWING['to']:g}:{rate:g}")
+            episodes, _ = _episodes("walk", walk, seeds, SLOWING["seconds"], first_seed, clock_period=clock,
+                                    config=command_keys, commands=CommandSchedule.parse(schedules[-1]).at)
+            pooled.append(episodes)
+    episodes = {key: np.concatenate([each[key] for each in pooled]) for key in ("fell", "forward_speed", "drift",
+                                                                                "mean_abs_velocity")}
+    row = _summary(episodes, len(episodes["fell"]), SLOWING["seconds"])
+    row.update(commands=schedules, survived_per_schedule=[int(np.sum(~each["fell"])) for each in pooled])
+    need = math.ceil(SLOWING["share"] * row["episodes"])
+    row["checks"] = {f"survive {need} of {row['episodes']} slowing from {SLOWING['from']:g} to {SLOWING['to']:g} "
+                     f"m/s at once": row["survived"] >= need}
+    return row
 
 
 def _gait_checks(gait):

@@ -100,6 +100,11 @@ def test_a_candidate_run_is_checked_on_every_acceptance_figure(tmp_path):
                                               "mean |velocity| under 0.05 m/s"}
     assert report["switching"]["seconds"] == 6.0 and list(report) == list(pretrained.CHECKS)
     assert report["drive"]["seconds"] == pretrained.DRIVE_SECONDS and report["drive"]["commands"] == pretrained.DRIVE
+    slowing = report["slow_down"]  # every moment with every turn rate, 2 seeds each, pooled
+    moments, turns = len(pretrained.SLOWING["at"]), len(pretrained.SLOWING["turns"])
+    assert slowing["episodes"] == 2 * moments * turns == 2 * len(slowing["commands"])
+    assert sum(slowing["survived_per_schedule"]) == slowing["survived"]
+    assert slowing["commands"][0] == "0:1.5,5:0.5:-0.5" and slowing["seconds"] == pretrained.SLOWING["seconds"]
     for speed in pretrained.TRACKING["speeds"]:
         row = report[f"follow_speed_{speed:.1f}"]
         assert row["target_velocity"] == speed and row["episodes"] == 2 and "mean_speed_second_half" in row
