@@ -40,6 +40,8 @@ def test_a_sequence_trains_its_stages_in_order_each_from_the_last_and_continues(
     assert read_metrics(results / "s" / "first")[-1]["env_steps"] == 128
     assert read_metrics(results / "s" / "second")[-1]["env_steps"] == 192
     assert checked == [(f"walk={results / 's' / 'second'}", f"stand={results / 's' / 'second'}")]
+    assert re.search(r"first: 128 env steps in [\d.]+ s of training", run.output)
+    assert re.search(r"all 2 stages: 320 env steps in [\d.]+ minutes of training", run.output)
     again = CliRunner().invoke(main, ["train", str(path), "--run-id", "s", "--results-dir", str(results)])
     assert again.exit_code == 0 and "stage 1/2 first: done" in again.output and "stage 2/2 second: done" in again.output
 
@@ -59,7 +61,11 @@ def test_a_sequence_that_cannot_run_is_one_line_before_anything_trains(tmp_path,
 
 def test_the_shipped_sequence_loads():
     stages = load_sequence("biped")
-    assert [stage.config for stage in stages] == ["walk", "joystick"] + ["joystick_stand"] * 4
+    assert [stage.config for stage in stages] == ["walk", "joystick"] + ["joystick_stand"] * 4 + \
+        ["joystick", "joystick_stand"]
     assert stages[2].initialize_from == ("walk=joystick", "stand=joystick")  # from scratch: no shipped policy
-    for before, stage in zip(stages[2:], stages[3:]):  # each from the one before
+    for before, stage in zip(stages[2:6], stages[3:6]):  # each from the one before
         assert stage.initialize_from == (f"walk={before.name}", f"stand={before.name}")
+    # the walk alone from stage 6's walk, then beside stage 6's stand again
+    assert stages[6].initialize_from == (stages[5].name,)
+    assert stages[7].initialize_from == (f"walk={stages[6].name}", f"stand={stages[5].name}")

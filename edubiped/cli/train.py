@@ -64,7 +64,7 @@ def _train_summary(run_dir, trainer, progress):
 def _train_sequence(config_name, run_id, results_dir, force):
     import shutil
 
-    from edubiped.experiments.sequence import load_sequence, run_sequence
+    from edubiped.experiments.sequence import load_sequence, run_sequence, summary
     from edubiped.progress import Progress
     from edubiped.rl.runs import EXIT_CODES, run_dir_path
 
@@ -77,6 +77,9 @@ def _train_sequence(config_name, run_id, results_dir, force):
                                progress_factory=lambda name: Progress(unit="steps", desc=f"{run_id}/{name}"))
     if trainer is not None and trainer.interrupted:
         raise SystemExit(EXIT_CODES[trainer.interrupted])
+    click.echo(f"{run_dir}, what it took:")
+    for line in summary(stages, run_dir):
+        click.echo(line)
     last = run_dir / stages[-1].name
     click.echo(f"the policies of {last}, against the acceptance of the shipped ones:")
     _evaluate_pretrained(10, 20.0, False, (f"walk={last}", f"stand={last}"), "latest", results_dir, None)

@@ -144,3 +144,18 @@ def run_sequence(stages, run_dir, echo=print, progress_factory=None):
         if trainer.interrupted:
             return trainer
     return trainer
+
+
+def summary(stages, run_dir):
+    """What the sequence took: one line per stage and the total, "name: env steps in s of training",
+    the training time the sum of each round's rollout and update (metrics.csv; checkpoints, plots and
+    compiling not counted), so that the figure is the same after a stop and a resume."""
+    lines, steps, seconds = [], 0, 0.0
+    for stage in stages:
+        rows = read_metrics(Path(run_dir) / stage.name)
+        stage_steps = int(rows[-1]["env_steps"]) if rows else 0
+        stage_seconds = sum(float(row["rollout_seconds"]) + float(row["update_seconds"]) for row in rows)
+        lines.append(f"  {stage.name}: {stage_steps:,} env steps in {stage_seconds:,.1f} s of training")
+        steps, seconds = steps + stage_steps, seconds + stage_seconds
+    return lines + [f"  all {len(stages)} stages: {steps:,} env steps in {seconds / 60:.1f} minutes of training"]
+
