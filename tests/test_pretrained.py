@@ -70,6 +70,8 @@ def test_the_short_acceptance_run():
     switching = report["switching"]
     assert switching["seconds"] == SHORT["switching_seconds"]
     assert switching["survived"] >= n - 2 and switching["switches"] >= n * SHORT["switching_seconds"] / 4
+    slowing = report["slow_down"]  # 12 s each: the full check's episodes, 8 seeds of each of the 12
+    assert slowing["episodes"] == 12 * n and slowing["survived"] >= slowing["episodes"] - 6
     drive = report["drive"]  # the scripted drive's first 30 s: walk, turn, speed up, slow down, stand, walk
     assert drive["seconds"] == SHORT["switching_seconds"] and drive["survived"] >= n - 2 and drive["switches"] >= n
 
