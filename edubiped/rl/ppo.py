@@ -297,6 +297,8 @@ def ppo_update(model, optimizer, batch, num_epoch=3, batch_size=2048, clip_epsil
     totals, count = {}, 0
     nan_stopped = False
     parameters = [p for group in optimizer.param_groups for p in group["params"]]
+    keys = ("obs", "actions", "log_probs", "advantages", "returns", "values") + \
+        (("mirrored_obs",) if symmetry_weight > 0.0 else ())
     for _ in range(num_epoch):
         permutation = torch.randperm(size, generator=generator).to(device)
         minibatches = list(permutation.split(batch_size))
@@ -305,7 +307,7 @@ def ppo_update(model, optimizer, batch, num_epoch=3, batch_size=2048, clip_epsil
         for index in minibatches:
             # the rows of the minibatch, batch[key][index] (index_select: the same values, 7x faster
             # on the CPU for rows of 120 floats, 8 µs against 54-78 µs for 1,024 of 20,480)
-            rows = {key: value.index_select(0, index) for key, value in batch.items()}
+            rows = {key: batch[key].index_select(0, index) for key in keys}
             obs = rows["obs"]
             # μ(s) once for both losses that read it: the actor's forward and backward pass of the
             # minibatch once, not twice (the update 25% faster on walk.toml's shapes)
