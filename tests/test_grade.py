@@ -276,7 +276,8 @@ def _grade_broken(folder, broken, says, solution_results, timeout):
         assert per[exercise_id][0] == 0, f"{exercise_id}: {per[exercise_id]}"
         outputs = [r.output for r in results if r.exercise == exercise_id]
         assert any(say in output for output in outputs), f"{exercise_id}: {say!r} not in\n" + "\n".join(outputs)
-        assert all("Traceback" not in output for output in outputs)
+        assert all("Traceback" not in output for output in outputs), \
+            f"{exercise_id}: a traceback in its feedback:\n" + "\n".join(o for o in outputs if "Traceback" in o)
     return results, per, full
 
 
