@@ -148,13 +148,13 @@ def run_sequence(stages, run_dir, echo=print, progress_factory=None):
 
 def summary(stages, run_dir):
     """What the sequence took: one line per stage and the total, "name: env steps in s of training",
-    the training time the sum of each round's rollout and update (metrics.csv; checkpoints, plots and
-    compiling not counted), so that the figure is the same after a stop and a resume."""
+    the training time each stage's ``wall_seconds`` (metrics.csv: its rounds' rollouts and updates,
+    carried over a stop and a resume; checkpoints, plots and compiling not counted)."""
     lines, steps, seconds = [], 0, 0.0
     for stage in stages:
         rows = read_metrics(Path(run_dir) / stage.name)
         stage_steps = int(rows[-1]["env_steps"]) if rows else 0
-        stage_seconds = sum(float(row["rollout_seconds"]) + float(row["update_seconds"]) for row in rows)
+        stage_seconds = float(rows[-1]["wall_seconds"]) if rows else 0.0
         lines.append(f"  {stage.name}: {stage_steps:,} env steps in {stage_seconds:,.1f} s of training")
         steps, seconds = steps + stage_steps, seconds + stage_seconds
     return lines + [f"  all {len(stages)} stages: {steps:,} env steps in {seconds / 60:.1f} minutes of training"]
